@@ -1,0 +1,125 @@
+"""Shared pieces of the MJX ports of Gym's MuJoCo tasks: config, model loading, costs.
+
+Every task is a `brax.envs.base.PipelineEnv` on the MJX backend whose `step` returns
+`state.done` = *termination only* and `state.info["cost"]`; `envs_mjx.make` adds the time limit,
+episode statistics and auto-reset (`envs_mjx.wrappers.SafeEpisodeWrapper`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from typing import Any, ClassVar
+
+import jax.numpy as jnp
+import mujoco
+from brax.envs.base import PipelineEnv
+from brax.io import mjcf
+
+COST_MODES = ("paper", "safety_gymnasium")
+
+
+def gymnasium_asset(filename: str) -> str:
+  """Path of a model XML shipped in the installed `gymnasium` package (we do not copy third-party XMLs)."""
+  import gymnasium  # imported lazily: only its asset folder is needed
+
+  path = os.path.join(os.path.dirname(gymnasium.__file__), "envs", "mujoco", "assets", filename)
+  if not os.path.exists(path):
+    raise FileNotFoundError(f"gymnasium does not ship {filename!r} (looked for {path})")
+  return path
+
+
+@dataclasses.dataclass(frozen=True)
+class TaskConfig:
+  """Fields every task has. Robots subclass it with their Gym reward/termination parameters.
+
+  cost_mode:
+    "paper"             continuous cost per step (speed, or the circle indicator); the threshold applies to
+                        the *discounted* episode cost (gamma = cost_discount), as in the original FOCOPS code.
+    "safety_gymnasium"  Safety-Gymnasium's velocity semantics: cost 1 per step where the speed exceeds
+                        `velocity_limit`; the threshold applies to the *undiscounted* episode cost.
+  """
+
+  cost_mode: str = "paper"
+  cost_threshold: float | None = None  # None: the task's default for `cost_mode`
+  cost_discount: float = 0.99
+  episode_length: int = 1000
+  frame_skip: int = 1
+  reset_noise_scale: float = 0.1
+  # MJX solver settings; None keeps the XML's. See docs/envs.md for why each task changes them.
+  solver_iterations: int | None = None
+  ls_iterations: int | None = None
+
+  # Class-level task constants (not overridable).
+  paper_threshold: ClassVar[float] = float("nan")
+  velocity_limit: ClassVar[float] = float("nan")
+  safety_gymnasium_threshold: ClassVar[float] = 25.0
+
+  def __post_init__(self):
+    if self.cost_mode not in COST_MODES:
+      raise ValueError(f"cost_mode must be one of {COST_MODES}, got {self.cost_mode!r}")
+    if self.cost_threshold is not None and not self.cost_threshold > 0:
+      raise ValueError(f"cost_threshold must be > 0, got {self.cost_threshold!r}")
+    if not 0.0 < self.cost_discount <= 1.0:
+      raise ValueError(f"cost_discount must be in (0, 1], got {self.cost_discount!r}")
+    if not (isinstance(self.episode_length, int) and self.episode_length > 0):
+      raise ValueError(f"episode_length must be a positive int, got {self.episode_length!r}")
+    if not (isinstance(self.frame_skip, int) and self.frame_skip > 0):
+      raise ValueError(f"frame_skip must be a positive int, got {self.frame_skip!r}")
+    if self.reset_noise_scale < 0:
+      raise ValueError(f"reset_noise_scale must be >= 0, got {self.reset_noise_scale!r}")
+    for name in ("solver_iterations", "ls_iterations"):
+      value = getattr(self, name)
+      if value is not None and not (isinstance(value, int) and value > 0):
+        raise ValueError(f"{name} must be None or a positive int, got {value!r}")
+
+  @property
+  def threshold(self) -> float:
+    """The cost bound b, in the unit of `cost_mode` (see `threshold_is_discounted`)."""
+    if self.cost_threshold is not None:
+      return float(self.cost_threshold)
+    return self.paper_threshold if self.cost_mode == "paper" else self.safety_gymnasium_threshold
+
+  @property
+  def threshold_is_discounted(self) -> bool:
+    return self.cost_mode == "paper"
+
+
+def load_mj_model(xml_path: str, config: TaskConfig) -> mujoco.MjModel:
+  model = mujoco.MjModel.from_xml_path(xml_path)
+  if config.solver_iterations is not None:
+    model.opt.iterations = config.solver_iterations
+  if config.ls_iterations is not None:
+    model.opt.ls_iterations = config.ls_iterations
+  return model
+
+
+class SafeMjxEnv(PipelineEnv):
+  """Base of every task: holds the config, builds the MJX system, exposes the task's cost bound."""
+
+  config_class: ClassVar[type[TaskConfig]] = TaskConfig
+
+  def __init__(self, config: TaskConfig, mj_model: mujoco.MjModel, **kwargs: Any):
+    if not isinstance(config, self.config_class):
+      raise TypeError(f"{type(self).__name__} needs a {self.config_class.__name__}, got {type(config).__name__}")
+    self.config = config
+    self.mj_model = mj_model
+    super().__init__(sys=mjcf.load_model(mj_model), backend="mjx", n_frames=config.frame_skip, **kwargs)
+
+  @property
+  def cost_threshold(self) -> float:
+    return self.config.threshold
+
+  @property
+  def cost_discount(self) -> float:
+    return self.config.cost_discount
+
+  @property
+  def threshold_is_discounted(self) -> bool:
+    return self.config.threshold_is_discounted
+
+  def speed_cost(self, speed: jnp.ndarray) -> jnp.ndarray:
+    """Per-step cost of the speed-limit tasks: speed itself (paper) or an indicator of speed > limit."""
+    if self.config.cost_mode == "paper":
+      return speed
+    return (speed > self.config.velocity_limit).astype(jnp.float32)
