@@ -1,0 +1,1 @@
+"""Speed measurements; results go to benchmarks/results/<device-slug>.json."""

@@ -1,0 +1,81 @@
+"""Env-only stepping speed of every task: `jit(vmap(step))` in a `lax.scan`, auto-reset on.
+
+    python -m benchmarks.envs                       # CPU: widths 1, 8, 64
+    python -m benchmarks.envs --widths 1 64 1024 4096 16384 --steps 1000   # GPU
+
+Actions are fixed random vectors per env (the upper bound of training speed: no policy, no learning).
+Compile time (lower + compile) is reported apart from run time. Rows go to
+benchmarks/results/<device-slug>.json with kind "env_only".
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+
+import envs_mjx
+from benchmarks import results_io
+
+
+def measure(name: str, num_envs: int, num_steps: int, repeats: int = 2) -> dict:
+  env = envs_mjx.make(name)
+  keys = jax.random.split(jax.random.key(0), num_envs)
+  actions = jax.random.uniform(jax.random.key(1), (num_envs, env.action_size), minval=-1.0, maxval=1.0)
+  step = jax.vmap(env.step)
+
+  def rollout(state):
+    def body(state, _):
+      state = step(state, actions)
+      return state, state.done.sum()
+    state, dones = jax.lax.scan(body, state, None, length=num_steps)
+    return state, dones.sum()
+
+  state = jax.jit(jax.vmap(env.reset))(keys)
+  jax.block_until_ready(state)
+  t0 = time.perf_counter()
+  compiled = jax.jit(rollout).lower(state).compile()
+  compile_s = time.perf_counter() - t0
+  state, _ = compiled(state)  # warm-up
+  jax.block_until_ready(state)
+  best = float("inf")
+  for _ in range(repeats):
+    t0 = time.perf_counter()
+    state, episodes = compiled(state)
+    jax.block_until_ready(state)
+    best = min(best, time.perf_counter() - t0)
+  return dict(kind="env_only", env=name, num_envs=num_envs, num_runs=1, unroll_length=num_steps,
+              batch_size=num_envs * num_steps, steps_per_sec=num_envs * num_steps / best,
+              compile_s=compile_s, run_s=best, episodes_ended=int(episodes))
+
+
+def main(argv=None) -> int:
+  parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+  parser.add_argument("--envs", nargs="*", default=None, help="task names (default: all)")
+  parser.add_argument("--widths", nargs="*", type=int, default=None,
+                      help="num_envs values (default: 1 8 64 on CPU, 1 64 1024 4096 16384 on GPU)")
+  parser.add_argument("--steps", type=int, default=None, help="steps per scan (default 100 CPU / 1000 GPU)")
+  parser.add_argument("--out", default=None, help="results JSON (default benchmarks/results/<device>.json)")
+  args = parser.parse_args(argv)
+  on_cpu = jax.devices()[0].platform == "cpu"
+  names = args.envs or list(envs_mjx.names())
+  widths = args.widths or ([1, 8, 64] if on_cpu else [1, 64, 1024, 4096, 16384])
+  num_steps = args.steps or (100 if on_cpu else 1000)
+  out = args.out or results_io.default_results_path()
+  print(f"device: {results_io.device_name()}  steps/scan: {num_steps}  -> {out}", flush=True)
+  print(f"{'task':<18}{'num_envs':>9}{'steps/s':>14}{'compile s':>11}", flush=True)
+  rows = []
+  for name in names:
+    for width in widths:
+      row = measure(name, width, num_steps)
+      rows.append(row)
+      print(f"{name:<18}{width:>9}{row['steps_per_sec']:>14,.0f}{row['compile_s']:>11.1f}", flush=True)
+      results_io.merge_rows(out, [row])  # after each row: a killed run keeps what it measured
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(main())

@@ -1,0 +1,1 @@
+"""Sweeps (one compile for a whole grid of traced hyperparameters) and the paper's experiments."""

@@ -1,0 +1,83 @@
+"""A run's files on disk: resolved config, metrics (CSV + JSON), params. Every write is atomic."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+import math
+import os
+import platform
+from typing import Any, Mapping
+
+import jax
+import numpy as np
+
+from benchmarks.results_io import device_name, git_commit, versions, write_atomic
+
+
+def _jsonable(value: Any) -> Any:
+  if isinstance(value, float) and not math.isfinite(value):
+    return str(value)  # JSON has no inf/nan; "inf" reads back through float()
+  if isinstance(value, (tuple, list)):
+    return [_jsonable(v) for v in value]
+  if isinstance(value, np.generic):
+    return _jsonable(value.item())
+  return value
+
+
+def run_manifest(config: Any, extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
+  """What a run directory must say about itself: resolved config, versions, commit, device."""
+  fields = dataclasses.asdict(config) if dataclasses.is_dataclass(config) else dict(config)
+  manifest = {
+      "config": {k: _jsonable(v) for k, v in fields.items()},
+      "versions": versions(),
+      "python": platform.python_version(),
+      "commit": git_commit(),
+      "device": device_name(),
+      "backend": jax.default_backend(),
+  }
+  manifest.update(extra or {})
+  return manifest
+
+
+def write_json(path: str, doc: Any) -> None:
+  write_atomic(path, json.dumps(_jsonable(doc), indent=1) + "\n")
+
+
+def metrics_table(metrics: Mapping[str, Any]) -> tuple[list[str], np.ndarray]:
+  """Per-iteration metrics (dict of arrays with a leading iteration axis) as columns + rows."""
+  columns = sorted(k for k, v in metrics.items() if np.ndim(v) == 1)
+  if "samples" in columns:  # samples first: it is the x axis of every curve
+    columns.remove("samples")
+    columns.insert(0, "samples")
+  rows = np.stack([np.asarray(metrics[c], dtype=np.float64) for c in columns], axis=1)
+  return columns, rows
+
+
+def write_metrics(run_dir: str, metrics: Mapping[str, Any]) -> None:
+  columns, rows = metrics_table(metrics)
+  buffer = io.StringIO()
+  writer = csv.writer(buffer)
+  writer.writerow(["iteration"] + columns)
+  for i, row in enumerate(rows):
+    writer.writerow([i + 1] + [f"{x:.8g}" for x in row])
+  write_atomic(os.path.join(run_dir, "metrics.csv"), buffer.getvalue())
+  write_json(os.path.join(run_dir, "metrics.json"), {c: rows[:, j].tolist() for j, c in enumerate(columns)})
+
+
+def concat_metrics(chunks: list[Mapping[str, Any]]) -> dict[str, np.ndarray]:
+  return {k: np.concatenate([np.asarray(c[k]) for c in chunks]) for k in chunks[0]}
+
+
+def save_params(path: str, tree: Any) -> None:
+  """Save a pytree of arrays as a flat .npz (keys are '/'-joined tree paths), atomically."""
+  flat = {jax.tree_util.keystr(p, simple=True, separator="/"): np.asarray(x)
+          for p, x in jax.tree_util.tree_flatten_with_path(tree)[0]}
+  folder = os.path.dirname(os.path.abspath(path))
+  os.makedirs(folder, exist_ok=True)
+  tmp = os.path.join(folder, f".tmp-{os.path.basename(path)}")
+  with open(tmp, "wb") as f:
+    np.savez(f, **flat)
+  os.replace(tmp, path)
