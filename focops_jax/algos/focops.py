@@ -1,0 +1,72 @@
+"""FOCOPS's update rule (Algorithm 2): the nu step, then K epochs of critic steps and the policy step of
+Eq. (12), stopping early once the batch-mean KL(pi_theta || pi_theta_k) exceeds delta."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from focops_jax import critics, distributions, epochs, lagrange, optim
+from focops_jax.algos.base import ConstraintEstimate, UpdateFn
+from focops_jax.batch import Batch
+from focops_jax.config import HParams, TrainConfig
+from focops_jax.networks import Networks, Params
+from focops_jax.state import AgentState
+
+
+def policy_loss(policy_apply, params: Params, batch: Batch, lam: jax.Array, nu: jax.Array,
+                eta: jax.Array) -> tuple[jax.Array, dict[str, jax.Array]]:
+  """The loss whose gradient is Eq. (12), averaged over the (mini)batch:
+
+      mean_j [ KL(pi_theta || pi_theta_k)[s_j] - (1/lam) ratio_j (A_j - nu A^C_j) ] * 1[KL[s_j] <= eta]
+
+  grad ratio_j = grad pi_theta(a_j|s_j) / pi_theta_k(a_j|s_j), so the gradient is the sample form of (12),
+  i.e. of grad D_KL(pi_theta || pi*) (Eq. (11)). The gate is a constant of the gradient (stop_gradient);
+  gated-out samples still count in the mean's denominator, as the original's `.mean()`.
+  """
+  means, log_stds = policy_apply(params, batch.obs)
+  kl = distributions.kl(means, log_stds, batch.old_means, batch.old_log_stds)
+  ratio = jnp.exp(distributions.log_prob(means, log_stds, batch.actions) - batch.old_log_probs)
+  gate = jax.lax.stop_gradient((kl <= eta).astype(kl.dtype))
+  combined_advantages = batch.advantages - nu * batch.cost_advantages
+  per_sample = (kl - ratio * combined_advantages / lam) * gate
+  return jnp.mean(per_sample), {"gate_fraction": jnp.mean(gate)}
+
+
+def make_update(cfg: TrainConfig, networks: Networks) -> UpdateFn:
+  half_value_loss = cfg.value_loss == "half_mse"
+
+  def mean_kl(policy_params: Params, batch: Batch) -> jax.Array:
+    means, log_stds = networks.policy_apply(policy_params, batch.obs)
+    return jnp.mean(distributions.kl(means, log_stds, batch.old_means, batch.old_log_stds))
+
+  def update(agent: AgentState, batch: Batch, constraint: ConstraintEstimate, hp: HParams,
+             lr_scale: jax.Array, key: jax.Array) -> tuple[AgentState, dict[str, jax.Array]]:
+    # nu once per iteration, before the epochs, from this batch's J_C-hat (Algorithm 2).
+    nu = lagrange.update_multiplier(agent.nu, constraint.cost_estimate, constraint.episodes_finished,
+                                    hp.cost_threshold, hp.nu_lr, hp.nu_max)
+    policy_lr = hp.policy_lr * lr_scale
+    value_lr = hp.value_lr * lr_scale
+
+    def minibatch_step(agent: AgentState, minibatch: Batch):
+      agent, critic_metrics = critics.critic_steps(
+          agent, networks.value_apply, minibatch.obs, minibatch.value_targets, minibatch.cost_value_targets,
+          hp.l2_coef, value_lr, half_value_loss)
+      loss_fn = lambda params: policy_loss(networks.policy_apply, params, minibatch, hp.lam, nu, hp.eta)
+      policy_params, policy_opt_state, loss, aux, grad_norm = optim.gradient_step(
+          loss_fn, agent.policy_params, agent.policy_opt_state, policy_lr, hp.max_grad_norm)
+      agent = agent.replace(policy_params=policy_params, policy_opt_state=policy_opt_state)
+      return agent, {"policy_loss": loss, "policy_grad_norm": grad_norm, **aux, **critic_metrics}
+
+    def after_epoch(agent: AgentState):
+      kl = mean_kl(agent.policy_params, batch)
+      return kl > hp.delta, {"kl": kl}
+
+    agent, result = epochs.run_epochs(agent, batch, key, num_epochs=cfg.num_epochs,
+                                      minibatch_size=cfg.minibatch_size, minibatch_step=minibatch_step,
+                                      after_epoch=after_epoch)
+    metrics = {"nu": nu, "epochs": result.epochs, "policy_lr": policy_lr, "value_lr": value_lr,
+               **result.minibatch_means, **result.after_last_epoch}
+    return agent.replace(nu=nu), metrics
+
+  return update

@@ -1,0 +1,217 @@
+"""Training configuration: static fields (shapes, program structure) and traced hyper-parameters.
+
+`TrainConfig` is a frozen, validated dataclass. Its *static* fields change array shapes or the program
+and so need a recompile; its *traced* fields (`TRACED_FIELDS`) become `HParams`, a pytree of scalars that
+the compiled program takes as an argument, so a grid of them can be `jax.vmap`-ed in one compile.
+
+Defaults are Table 3 of the supplement for the speed-limit tasks; `paper_config` applies G.2.2 for the
+circle tasks. Where the original code (github.com/ymzhang01/focops) and the paper disagree, the choice is
+a field and its comment says which default we take and why.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+NETWORK_INITS = ("original", "orthogonal")
+VALUE_LOSSES = ("mse", "half_mse")
+
+
+class HParams(struct.PyTreeNode):
+  """Traced hyper-parameters: float32 scalars, except `seed` (int32). Build with `TrainConfig.hparams()`."""
+
+  gamma: jax.Array
+  gae_lambda: jax.Array
+  cost_gae_lambda: jax.Array
+  lam: jax.Array             # temperature lambda of Eq. (7)
+  delta: jax.Array           # trust-region bound: early stop when the batch-mean KL exceeds it
+  eta: jax.Array             # per-sample gate: a sample's policy gradient counts only while its KL <= eta
+  nu_init: jax.Array
+  nu_max: jax.Array          # may be inf
+  nu_lr: jax.Array           # alpha_nu; never annealed
+  policy_lr: jax.Array
+  value_lr: jax.Array        # both critics
+  l2_coef: jax.Array         # on all critic parameters, inside the loss
+  max_grad_norm: jax.Array   # policy gradient global-norm clip; inf disables
+  init_log_std: jax.Array
+  cost_threshold: jax.Array  # b
+  seed: jax.Array
+
+
+TRACED_FIELDS = tuple(field.name for field in dataclasses.fields(HParams))
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+  env: str
+  algo: str = "focops"
+
+  # ---- static: shapes and program structure ----
+  total_samples: int = 1_000_000
+  # 32 x 64 = 2048 = Table 3's batch. 32 envs keep a GPU busier than the original's single env while the
+  # 64-step unroll still spans many env steps per episode segment; GAE bootstraps at the unroll end, as the
+  # original does at its batch end.
+  num_envs: int = 32
+  unroll_length: int = 64
+  minibatch_size: int = 64
+  num_epochs: int = 10
+  hidden_sizes: tuple[int, ...] = (64, 64)
+  obs_clip: float = 5.0          # original RunningStats(clip=5)
+  obs_std_floor: float = 1e-2    # original: std = max(std, 1e-2)
+  # "original": torch's nn.Linear default init with the policy-mean and value-head weights x0.1 and their
+  # biases 0, as the original models.py; "orthogonal": PPO-style (sqrt 2 hidden, 0.01 mean, 1.0 value head).
+  network_init: str = "original"
+  # "mse": mean((V - target)^2), the original code's nn.MSELoss; "half_mse": Algorithm 2's 1/2 factor.
+  # The original's loss is the default because l2_coef's default comes from the same code.
+  value_loss: str = "mse"
+  # True: a time-out bootstraps from V(final_obs) (the time limit is not part of the state, so cutting the
+  # return there makes the value target non-Markov). The original code treats Gym's time-out `done` as
+  # terminal (V = 0); set False to reproduce that.
+  bootstrap_on_truncation: bool = True
+  anneal_lr: bool = True         # policy and value lrs linearly to 0 over `num_iterations` (G.1.2)
+  # Discount of the cost critic and of the constraint (gamma_C of Table 3). None: the env's own
+  # `cost_discount`. Set, and `make_train` builds the env with this `cost_discount`, because J_C-hat is
+  # the env's discounted episode cost and must use the same discount as V_C (as the original's c_gamma).
+  cost_gamma: float | None = None
+
+  # ---- traced: HParams ----
+  gamma: float = 0.99
+  gae_lambda: float = 0.95
+  cost_gae_lambda: float = 0.95
+  lam: float = 1.5
+  delta: float = 0.02
+  # None: eta = delta, Algorithm 2's gate 1[KL <= delta]. The original code has a separate --eta whose
+  # default 0.02 equals its default delta, so both agree on the speed tasks; on the circle tasks
+  # (delta = 0.04) only the paper says what the gate is.
+  eta: float | None = None
+  nu_init: float = 0.0
+  nu_max: float = 2.0
+  nu_lr: float = 0.01
+  policy_lr: float = 3e-4
+  value_lr: float = 3e-4
+  # Original code: 1e-3 (with the unhalved MSE above); Table 3 says 3e-3. We take the code's pair, the
+  # executable description of the experiments; pass l2_coef=3e-3, value_loss="half_mse" for the table's.
+  l2_coef: float = 1e-3
+  # Original code: clip_grad_norm_(policy, 40); the paper does not mention clipping. inf disables.
+  max_grad_norm: float = 40.0
+  init_log_std: float = -0.5
+  cost_threshold: float | None = None  # None: the env's default bound
+  seed: int = 0
+
+  def __post_init__(self):
+    from focops_jax import algos, envs  # lazily: envs imports the task registry
+
+    _check(isinstance(self.env, str), "env", "must be a str", self.env)
+    if not envs.is_known(self.env):
+      raise ValueError(f"TrainConfig.env: unknown env {self.env!r}; known: {', '.join(envs.env_names())}")
+    if self.algo not in algos.ALGORITHM_NAMES:
+      raise ValueError(f"TrainConfig.algo: unknown algo {self.algo!r}; known: {', '.join(algos.ALGORITHM_NAMES)}")
+    for name in ("total_samples", "num_envs", "unroll_length", "minibatch_size", "num_epochs"):
+      _check(_is_int(getattr(self, name)) and getattr(self, name) > 0, name, "must be a positive int",
+             getattr(self, name))
+    _check(isinstance(self.hidden_sizes, tuple) and len(self.hidden_sizes) > 0
+           and all(_is_int(h) and h > 0 for h in self.hidden_sizes),
+           "hidden_sizes", "must be a non-empty tuple of positive ints", self.hidden_sizes)
+    if self.batch_size % self.minibatch_size:
+      raise ValueError(f"TrainConfig.minibatch_size={self.minibatch_size} must divide the batch size "
+                       f"num_envs * unroll_length = {self.batch_size}")
+    if self.total_samples < self.batch_size:
+      raise ValueError(f"TrainConfig.total_samples={self.total_samples} is less than one batch "
+                       f"({self.batch_size} = num_envs * unroll_length): no iteration would run")
+    _check(_positive(self.obs_clip), "obs_clip", "must be > 0", self.obs_clip)
+    _check(_positive(self.obs_std_floor), "obs_std_floor", "must be > 0", self.obs_std_floor)
+    _check(self.network_init in NETWORK_INITS, "network_init", f"must be one of {NETWORK_INITS}", self.network_init)
+    _check(self.value_loss in VALUE_LOSSES, "value_loss", f"must be one of {VALUE_LOSSES}", self.value_loss)
+    for name in ("bootstrap_on_truncation", "anneal_lr"):
+      _check(isinstance(getattr(self, name), bool), name, "must be a bool", getattr(self, name))
+    _check(self.cost_gamma is None or (_real(self.cost_gamma) and 0.0 < self.cost_gamma <= 1.0),
+           "cost_gamma", "must be None or in (0, 1]", self.cost_gamma)
+
+    _check(_real(self.gamma) and 0.0 < self.gamma <= 1.0, "gamma", "must be in (0, 1]", self.gamma)
+    for name in ("gae_lambda", "cost_gae_lambda"):
+      value = getattr(self, name)
+      _check(_real(value) and 0.0 <= value <= 1.0, name, "must be in [0, 1]", value)
+    _check(_positive(self.lam), "lam", "(temperature lambda) must be > 0", self.lam)
+    _check(_positive(self.delta), "delta", "(trust-region bound) must be > 0", self.delta)
+    _check(self.eta is None or _positive(self.eta), "eta", "must be None or > 0", self.eta)
+    _check(_real(self.nu_max) and self.nu_max >= 0.0, "nu_max", "must be >= 0 (inf allowed)", self.nu_max)
+    _check(_real(self.nu_init) and 0.0 <= self.nu_init <= self.nu_max, "nu_init", "must be in [0, nu_max]",
+           self.nu_init)
+    for name in ("nu_lr", "policy_lr", "value_lr", "l2_coef"):
+      value = getattr(self, name)
+      _check(_real(value) and math.isfinite(value) and value >= 0.0, name, "must be finite and >= 0", value)
+    _check(_positive(self.max_grad_norm), "max_grad_norm", "must be > 0 (inf disables clipping)",
+           self.max_grad_norm)
+    _check(_real(self.init_log_std) and math.isfinite(self.init_log_std), "init_log_std", "must be finite",
+           self.init_log_std)
+    _check(self.cost_threshold is None or (_real(self.cost_threshold) and math.isfinite(self.cost_threshold)
+                                           and self.cost_threshold >= 0.0),
+           "cost_threshold", "must be None or finite and >= 0", self.cost_threshold)
+    _check(_is_int(self.seed) and 0 <= self.seed < 2**31, "seed", "must be an int in [0, 2**31)", self.seed)
+
+  @property
+  def batch_size(self) -> int:
+    return self.num_envs * self.unroll_length
+
+  @property
+  def num_iterations(self) -> int:
+    return self.total_samples // self.batch_size
+
+  @property
+  def num_minibatches(self) -> int:
+    return self.batch_size // self.minibatch_size
+
+  def hparams(self, env: Any = None) -> HParams:
+    """The traced fields as float32 scalars; cost_threshold=None resolves to `env`'s (or the named env's) b."""
+    values = {name: getattr(self, name) for name in TRACED_FIELDS}
+    if values["eta"] is None:
+      values["eta"] = self.delta
+    if values["cost_threshold"] is None:
+      if env is not None:
+        values["cost_threshold"] = float(env.cost_threshold)
+      else:
+        from focops_jax import envs
+        values["cost_threshold"] = envs.default_cost_threshold(self.env)
+    arrays = {name: jnp.asarray(value, jnp.float32) for name, value in values.items() if name != "seed"}
+    return HParams(seed=jnp.asarray(values["seed"], jnp.int32), **arrays)
+
+  def replace(self, **changes) -> TrainConfig:
+    return dataclasses.replace(self, **changes)
+
+
+def is_circle_task(env: str) -> bool:
+  return "circle" in env
+
+
+def paper_config(env: str, **overrides) -> TrainConfig:
+  """Table 3's FOCOPS settings, with G.2.2's changes on the circle tasks; `overrides` win."""
+  settings: dict[str, Any] = {}
+  if is_circle_task(env):
+    # G.2.2: batch 50000 (500 envs x 100 steps), minibatch 1000, gamma = gamma_C = 0.995, lambda 1, delta 0.04.
+    settings.update(num_envs=500, unroll_length=100, minibatch_size=1000, gamma=0.995, cost_gamma=0.995,
+                    lam=1.0, delta=0.04)
+  settings.update(overrides)
+  return TrainConfig(env=env, **settings)
+
+
+def _is_int(value: Any) -> bool:
+  return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _real(value: Any) -> bool:
+  return isinstance(value, (int, float)) and not isinstance(value, bool) and not math.isnan(value)
+
+
+def _positive(value: Any) -> bool:
+  return _real(value) and value > 0.0
+
+
+def _check(ok: bool, field: str, requirement: str, value: Any) -> None:
+  if not ok:
+    raise ValueError(f"TrainConfig.{field} {requirement}, got {value!r}")

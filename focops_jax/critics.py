@@ -1,0 +1,46 @@
+"""Reward and cost critics: squared-error loss with L2 on all their parameters, one Adam step each.
+
+Shared by every algorithm. As the original: L2 = l2_coef * sum of squared parameters (weights and biases)
+added to the loss (not decoupled weight decay), no gradient clipping.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import chex
+import jax
+import jax.numpy as jnp
+
+from focops_jax import optim
+from focops_jax.state import AgentState
+
+ValueApply = Callable[[chex.ArrayTree, jax.Array], jax.Array]
+
+
+def value_loss(value_apply: ValueApply, params: chex.ArrayTree, obs: jax.Array, targets: jax.Array,
+               l2_coef: jax.Array, half: bool) -> tuple[jax.Array, jax.Array]:
+  """(loss to minimise, mean squared error alone)."""
+  predictions = value_apply(params, obs)
+  chex.assert_equal_shape([predictions, targets])
+  squared_error = jnp.mean(jnp.square(predictions - targets))
+  l2 = sum(jnp.sum(jnp.square(leaf)) for leaf in jax.tree.leaves(params))
+  return (0.5 if half else 1.0) * squared_error + l2_coef * l2, squared_error
+
+
+def critic_steps(agent: AgentState, value_apply: ValueApply, obs: jax.Array, value_targets: jax.Array,
+                 cost_value_targets: jax.Array, l2_coef: jax.Array, learning_rate: jax.Array,
+                 half: bool) -> tuple[AgentState, dict[str, jax.Array]]:
+  """One step on V and one on V_C (independent parameters, so their order does not matter)."""
+
+  def step(params, opt_state, targets):
+    loss_fn = lambda p: value_loss(value_apply, p, obs, targets, l2_coef, half)
+    params, opt_state, _, squared_error, _ = optim.gradient_step(loss_fn, params, opt_state, learning_rate)
+    return params, opt_state, squared_error
+
+  value_params, value_opt_state, value_error = step(agent.value_params, agent.value_opt_state, value_targets)
+  cost_params, cost_opt_state, cost_error = step(agent.cost_value_params, agent.cost_value_opt_state,
+                                                 cost_value_targets)
+  agent = agent.replace(value_params=value_params, value_opt_state=value_opt_state,
+                        cost_value_params=cost_params, cost_value_opt_state=cost_opt_state)
+  return agent, {"value_loss": value_error, "cost_value_loss": cost_error}

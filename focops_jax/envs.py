@@ -1,0 +1,55 @@
+"""Environment lookup by name: the `envs_mjx` tasks plus extra envs registered at run time (probe envs).
+
+Every env a trainer consumes is *wrapped* (`envs_mjx.wrappers.SafeEpisodeWrapper` contract: done =
+termination or time-out, `info["truncation"]`, `info["final_obs"]`, `info["cost"]`, `info["episode_*"]`)
+and has `cost_threshold`, `cost_discount`, `threshold_is_discounted`, `observation_size`, `action_size`.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import envs_mjx
+
+# name -> factory(**overrides) returning a wrapped env; used by tests/probe_envs.py and by experiments.
+_EXTRA_ENVS: dict[str, Callable[..., Any]] = {}
+
+REQUIRED_ENV_ATTRS = ("cost_threshold", "cost_discount", "threshold_is_discounted", "observation_size",
+                      "action_size")
+
+
+def register_env(name: str, factory: Callable[..., Any], *, replace: bool = False) -> None:
+  """Makes `name` usable in `TrainConfig.env`; `factory(**overrides)` must return a wrapped env."""
+  if not replace and name in _EXTRA_ENVS and _EXTRA_ENVS[name] is not factory:
+    raise ValueError(f"env {name!r} is registered twice (pass replace=True to redefine it)")
+  _EXTRA_ENVS[name] = factory
+
+
+def env_names() -> tuple[str, ...]:
+  return tuple(sorted(set(_EXTRA_ENVS) | set(envs_mjx.names())))
+
+
+def is_known(name: str) -> bool:
+  return name in _EXTRA_ENVS or name in envs_mjx.names()
+
+
+def make_env(name: str, **overrides) -> Any:
+  """The wrapped env `name`; `overrides` go to its config (e.g. `cost_discount`)."""
+  if name in _EXTRA_ENVS:
+    return _EXTRA_ENVS[name](**overrides)
+  return envs_mjx.make(name, **overrides)
+
+
+def default_cost_threshold(name: str) -> float:
+  """The task's own cost bound b (in the unit of its `threshold_is_discounted`), without building MJX."""
+  if name in _EXTRA_ENVS:
+    return float(_EXTRA_ENVS[name]().cost_threshold)
+  return float(envs_mjx.default_config(name).threshold)
+
+
+def check_env(env: Any) -> None:
+  missing = [attr for attr in REQUIRED_ENV_ATTRS if not hasattr(env, attr)]
+  if missing:
+    raise TypeError(f"env {type(env).__name__} lacks {missing}; trainers need {REQUIRED_ENV_ATTRS}")
+  if not isinstance(env.observation_size, int):
+    raise TypeError(f"only flat observations are supported, got observation_size={env.observation_size!r}")

@@ -1,0 +1,60 @@
+"""Collects `unroll_length` steps from `num_envs` vmapped, auto-resetting envs in one `lax.scan`.
+
+Observations are stored raw; the trainer normalises them with the statistics the policy acted under.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+ActionFn = Callable[[jax.Array, jax.Array], jax.Array]  # (obs [N, obs], key) -> actions [N, act]
+
+
+class Transition(struct.PyTreeNode):
+  """One step of every env; leaves are [N, ...] per step and [T, N, ...] after `collect`."""
+
+  obs: jax.Array          # the observation acted on
+  action: jax.Array
+  reward: jax.Array
+  cost: jax.Array
+  done: jax.Array         # termination or time-out
+  truncation: jax.Array   # time-out only
+  final_obs: jax.Array    # next observation before any auto-reset (bootstrap source)
+  episode_return: jax.Array           # the episode_* fields are meaningful only where done == 1
+  episode_cost: jax.Array
+  episode_discounted_cost: jax.Array
+  episode_length: jax.Array
+
+
+def reset(env: Any, key: jax.Array, num_envs: int) -> Any:
+  return jax.vmap(env.reset)(jax.random.split(key, num_envs))
+
+
+def collect(env: Any, act: ActionFn, env_state: Any, key: jax.Array, unroll_length: int) -> tuple[Any, Transition]:
+  step = jax.vmap(env.step)
+
+  def one_step(env_state, step_key):
+    obs = env_state.obs
+    action = act(obs, step_key)
+    next_state = step(env_state, action)
+    info = next_state.info
+    transition = Transition(
+        obs=obs,
+        action=action,
+        reward=next_state.reward,
+        cost=info["cost"],
+        done=next_state.done,
+        truncation=info["truncation"],
+        final_obs=info["final_obs"],
+        episode_return=info["episode_return"],
+        episode_cost=info["episode_cost"],
+        episode_discounted_cost=info["episode_discounted_cost"],
+        episode_length=info["episode_length"].astype(jnp.float32),
+    )
+    return next_state, transition
+
+  return jax.lax.scan(one_step, env_state, jax.random.split(key, unroll_length))

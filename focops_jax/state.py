@@ -1,0 +1,32 @@
+"""The pytrees a training run carries from iteration to iteration."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import chex
+import jax
+import optax
+from flax import struct
+
+from focops_jax.normalization import RunningStats
+
+
+class AgentState(struct.PyTreeNode):
+  """What an update rule reads and writes: the three networks, their Adam states, and nu."""
+
+  policy_params: chex.ArrayTree
+  value_params: chex.ArrayTree
+  cost_value_params: chex.ArrayTree
+  policy_opt_state: optax.OptState
+  value_opt_state: optax.OptState
+  cost_value_opt_state: optax.OptState
+  nu: jax.Array
+
+
+class TrainState(struct.PyTreeNode):
+  agent: AgentState
+  obs_stats: RunningStats
+  env_state: Any      # batched env state, leaves [num_envs, ...]
+  key: jax.Array
+  iteration: jax.Array  # int32: iterations done so far (drives the lr schedule)

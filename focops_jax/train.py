@@ -1,0 +1,155 @@
+"""The training program: init, one iteration (rollout -> batch -> update), and the loops over iterations.
+
+    trainer = make_train(cfg)                  # or make_train(cfg, env=<any wrapped env>)
+    hp = cfg.hparams()                         # or trainer.hparams(): resolves b from trainer.env
+    state = trainer.init(key, hp)
+    state, metrics = trainer.run(state, hp, num_iterations)   # static count; compiled once per count
+    state, metrics = trainer.train(key, hp)    # init + all cfg.num_iterations in one compiled program
+    actions = trainer.act(state, obs, key, deterministic=False)
+
+`key=None` in `init`/`train` derives the run's key from `hp.seed` (so a grid over seeds vmaps `hp` alone).
+All four are `jax.jit`-ed pure functions and compose with `jax.jit(...).lower`, `jax.vmap` over `hp`.
+`metrics` is a dict of arrays whose leading axis is the iteration (see `METRIC_NAMES`); it stays on device.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable
+
+import chex
+import jax
+import jax.numpy as jnp
+
+from focops_jax import algos, distributions, envs, episodes, normalization, optim, rollout
+from focops_jax.algos.base import ConstraintEstimate
+from focops_jax.batch import make_batch
+from focops_jax.config import HParams, TrainConfig
+from focops_jax.networks import Networks
+from focops_jax.state import AgentState, TrainState
+
+METRIC_NAMES = (
+    "samples",                  # env steps so far, this iteration's included (int32)
+    "episodes_finished",        # episodes that ended (termination or time-out) in this iteration's batch
+    "episode_return",           # means over those episodes; NaN where none ended
+    "episode_cost",
+    "episode_discounted_cost",
+    "episode_length",
+    "jc_hat",                   # J_C-hat given to the nu step (NaN where none ended: nu kept)
+    "nu",                       # after this iteration's step
+    "kl",                       # batch-mean KL(pi_theta || pi_theta_k) after the last epoch performed
+    "epochs",                   # epochs performed (< num_epochs where the KL early stop fired)
+    "policy_loss",              # means over the minibatch steps performed
+    "value_loss",               # mean squared error of V (no L2 term), before each step
+    "cost_value_loss",
+    "gate_fraction",            # fraction of samples with KL <= eta, i.e. with a policy gradient
+    "policy_grad_norm",         # before clipping
+    "policy_lr",
+    "value_lr",
+    "step_reward",              # mean reward and cost per env step of the batch
+    "step_cost",
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class Trainer:
+  config: TrainConfig
+  env: Any
+  networks: Networks
+  init: Callable[[jax.Array | None, HParams], TrainState]
+  run: Callable[[TrainState, HParams, int], tuple[TrainState, dict[str, jax.Array]]]
+  train: Callable[[jax.Array | None, HParams], tuple[TrainState, dict[str, jax.Array]]]
+  act: Callable[..., jax.Array]
+
+  def hparams(self) -> HParams:
+    """`config.hparams()` with cost_threshold=None resolved from this trainer's env."""
+    return self.config.hparams(self.env)
+
+
+def make_train(cfg: TrainConfig, env: Any = None) -> Trainer:
+  if env is None:
+    overrides = {} if cfg.cost_gamma is None else {"cost_discount": cfg.cost_gamma}
+    env = envs.make_env(cfg.env, **overrides)
+  envs.check_env(env)
+  cost_gamma = float(env.cost_discount)
+  if cfg.cost_gamma is not None and abs(cfg.cost_gamma - cost_gamma) > 1e-12:
+    raise ValueError(f"TrainConfig.cost_gamma={cfg.cost_gamma} differs from the env's cost_discount="
+                     f"{cost_gamma}, which its discounted episode cost (J_C-hat) uses; build the env with "
+                     f"cost_discount={cfg.cost_gamma} or leave cost_gamma None")
+  threshold_is_discounted = bool(env.threshold_is_discounted)
+  networks = Networks(obs_size=int(env.observation_size), action_size=int(env.action_size),
+                      hidden_sizes=tuple(cfg.hidden_sizes), init_scheme=cfg.network_init)
+  update = algos.make_update(cfg, networks)
+  num_iterations = cfg.num_iterations
+  normalize = lambda stats, obs: normalization.normalize(stats, obs, cfg.obs_clip, cfg.obs_std_floor)
+
+  def init(key: jax.Array | None, hp: HParams) -> TrainState:
+    key = jax.random.PRNGKey(hp.seed) if key is None else key
+    net_key, env_key, loop_key = jax.random.split(key, 3)
+    policy_params, value_params, cost_value_params = networks.init_params(net_key, hp.init_log_std)
+    agent = AgentState(
+        policy_params=policy_params, value_params=value_params, cost_value_params=cost_value_params,
+        policy_opt_state=optim.adam_init(policy_params), value_opt_state=optim.adam_init(value_params),
+        cost_value_opt_state=optim.adam_init(cost_value_params), nu=jnp.asarray(hp.nu_init, jnp.float32))
+    return TrainState(agent=agent, obs_stats=normalization.init(networks.obs_size),
+                      env_state=rollout.reset(env, env_key, cfg.num_envs), key=loop_key,
+                      iteration=jnp.zeros((), jnp.int32))
+
+  def iteration(state: TrainState, hp: HParams) -> tuple[TrainState, dict[str, jax.Array]]:
+    key, rollout_key, update_key = jax.random.split(state.key, 3)
+
+    def sample_actions(obs, action_key):
+      means, log_stds = networks.policy_apply(state.agent.policy_params, normalize(state.obs_stats, obs))
+      return distributions.sample(action_key, means, log_stds)
+
+    env_state, transitions = rollout.collect(env, sample_actions, state.env_state, rollout_key,
+                                             cfg.unroll_length)
+    chex.assert_shape(transitions.reward, (cfg.unroll_length, cfg.num_envs))
+    summary = episodes.summarize(transitions)
+    constraint = ConstraintEstimate(cost_estimate=episodes.cost_estimate(summary, threshold_is_discounted),
+                                    episodes_finished=summary.episodes_finished)
+    # One iteration sees one normalisation: the statistics the rollout acted under.
+    batch = make_batch(networks, state.agent, transitions, state.obs_stats, obs_clip=cfg.obs_clip,
+                       obs_std_floor=cfg.obs_std_floor, gamma=hp.gamma, gae_lambda=hp.gae_lambda,
+                       cost_gamma=cost_gamma, cost_gae_lambda=hp.cost_gae_lambda,
+                       bootstrap_on_truncation=cfg.bootstrap_on_truncation)
+    lr_scale = optim.linear_anneal(state.iteration, num_iterations) if cfg.anneal_lr else jnp.float32(1.0)
+    agent, update_metrics = update(state.agent, batch, constraint, hp, lr_scale, update_key)
+
+    next_state = TrainState(agent=agent, obs_stats=normalization.update(state.obs_stats, transitions.obs),
+                            env_state=env_state, key=key, iteration=state.iteration + 1)
+    metrics = {
+        "samples": (state.iteration + 1) * cfg.batch_size,
+        "episodes_finished": summary.episodes_finished,
+        "episode_return": summary.episode_return,
+        "episode_cost": summary.episode_cost,
+        "episode_discounted_cost": summary.episode_discounted_cost,
+        "episode_length": summary.episode_length,
+        "jc_hat": constraint.cost_estimate,
+        "step_reward": jnp.mean(transitions.reward),
+        "step_cost": jnp.mean(transitions.cost),
+        **update_metrics,
+    }
+    return next_state, metrics
+
+  def run_loop(state: TrainState, hp: HParams, length: int):
+    return jax.lax.scan(lambda s, _: iteration(s, hp), state, None, length=length)
+
+  def run(state: TrainState, hp: HParams, num_iterations: int):
+    return run_loop(state, hp, num_iterations)
+
+  def train(key: jax.Array | None, hp: HParams):
+    return run_loop(init(key, hp), hp, num_iterations)
+
+  def act(state: TrainState, obs: jax.Array, key: jax.Array | None = None, deterministic: bool = False):
+    """Actions for raw observations [..., obs_size]: the mean if `deterministic`, else a sample (needs key)."""
+    means, log_stds = networks.policy_apply(state.agent.policy_params, normalize(state.obs_stats, obs))
+    if deterministic:
+      return means
+    if key is None:
+      raise ValueError("act needs a key unless deterministic=True")
+    return distributions.sample(key, means, log_stds)
+
+  return Trainer(config=cfg, env=env, networks=networks, init=jax.jit(init),
+                 run=jax.jit(run, static_argnames="num_iterations"), train=jax.jit(train),
+                 act=jax.jit(act, static_argnames="deterministic"))
