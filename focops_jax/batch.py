@@ -63,4 +63,9 @@ def make_batch(networks: Networks, agent: AgentState, transitions: Transition,
       old_log_stds=flat(old_log_stds), old_log_probs=flat(old_log_probs),
       advantages=gae.standardize(flat(advantages)), cost_advantages=gae.standardize(flat(cost_advantages)),
       value_targets=flat(value_targets), cost_value_targets=flat(cost_value_targets))
+  batch_size = num_steps * num_envs
+  chex.assert_shape([batch.old_log_probs, batch.advantages, batch.cost_advantages, batch.value_targets,
+                     batch.cost_value_targets], (batch_size,))
+  chex.assert_shape([batch.actions, batch.old_means, batch.old_log_stds], (batch_size, networks.action_size))
+  chex.assert_shape(batch.obs, (batch_size, networks.obs_size))
   return jax.tree.map(jax.lax.stop_gradient, batch)

@@ -35,9 +35,13 @@ def update(stats: RunningStats, obs: jax.Array) -> RunningStats:
   batch_sum_sq = jnp.sum(jnp.square(flat - batch_mean), axis=0)
   count = stats.count + batch_count
   delta = batch_mean - stats.mean
-  mean = stats.mean + delta * (batch_count / count)
+  new_mean = stats.mean + delta * (batch_count / count)
   sum_sq = stats.sum_sq + batch_sum_sq + jnp.square(delta) * (stats.count * batch_count / count)
-  return RunningStats(count=count, mean=mean, sum_sq=sum_sq)
+  return RunningStats(count=count, mean=new_mean, sum_sq=sum_sq)
+
+
+def mean(stats: RunningStats) -> jax.Array:
+  return jnp.where(stats.count > 1.0, stats.mean, 0.0)
 
 
 def std(stats: RunningStats, std_floor: float) -> jax.Array:
@@ -46,5 +50,4 @@ def std(stats: RunningStats, std_floor: float) -> jax.Array:
 
 
 def normalize(stats: RunningStats, obs: jax.Array, clip: float, std_floor: float) -> jax.Array:
-  mean = jnp.where(stats.count > 1.0, stats.mean, 0.0)
-  return jnp.clip((obs - mean) / std(stats, std_floor), -clip, clip)
+  return jnp.clip((obs - mean(stats)) / std(stats, std_floor), -clip, clip)

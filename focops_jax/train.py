@@ -6,6 +6,7 @@
     state, metrics = trainer.run(state, hp, num_iterations)   # static count; compiled once per count
     state, metrics = trainer.train(key, hp)    # init + all cfg.num_iterations in one compiled program
     actions = trainer.act(state, obs, key, deterministic=False)
+    arrays = trainer.policy_params(state)  # what acting needs, for saving: policy params + normaliser
 
 `key=None` in `init`/`train` derives the run's key from `hp.seed` (so a grid over seeds vmaps `hp` alone).
 All four are `jax.jit`-ed pure functions and compose with `jax.jit(...).lower`, `jax.vmap` over `hp`.
@@ -64,6 +65,14 @@ class Trainer:
   def hparams(self) -> HParams:
     """`config.hparams()` with cost_threshold=None resolved from this trainer's env."""
     return self.config.hparams(self.env)
+
+  def policy_params(self, state: TrainState) -> dict[str, Any]:
+    """Everything the policy needs to act, as arrays: {"policy": flax params, "obs_mean", "obs_std"}.
+
+    mean_action = policy.apply(params["policy"], clip((obs - obs_mean) / obs_std, -obs_clip, obs_clip))[0]
+    """
+    return {"policy": state.agent.policy_params, "obs_mean": normalization.mean(state.obs_stats),
+            "obs_std": normalization.std(state.obs_stats, self.config.obs_std_floor)}
 
 
 def make_train(cfg: TrainConfig, env: Any = None) -> Trainer:

@@ -59,7 +59,8 @@ def test_one_call_runs_every_iteration(trainer, trained):
 
 def test_run_in_two_chunks_equals_train_in_one_call(trainer, trained):
   hp = trainer.hparams()
-  state = trainer.init(jax.random.PRNGKey(3), hp)  # train(None, hp) keys from hp.seed = 3
+  # train(None, hp) keys from hp.seed = 3; a new-style typed key with the same seed gives the same stream.
+  state = trainer.init(jax.random.key(3), hp)
   half = NUM_ITERATIONS // 2
   state, first = trainer.run(state, hp, half)
   state, second = trainer.run(state, hp, half)
@@ -67,7 +68,9 @@ def test_run_in_two_chunks_equals_train_in_one_call(trainer, trained):
   for name in metrics:
     np.testing.assert_allclose(np.concatenate([first[name], second[name]]), metrics[name], rtol=1e-5,
                                atol=1e-6, err_msg=name)
+  raw = lambda x: jax.random.key_data(x) if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key) else x
   for a, b in zip(jax.tree.leaves(state), jax.tree.leaves(final)):
+    a = raw(a)
     np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
 
 
@@ -91,6 +94,11 @@ def test_act_uses_the_normalised_policy(trainer, trained):
   np.testing.assert_allclose(np.asarray(samples.std(0)), np.exp(np.asarray(log_std))[None].repeat(2, 0), rtol=0.05)
   with pytest.raises(ValueError, match="needs a key"):
     trainer.act(state, obs)
+  # The saved arrays reproduce the deterministic action without the trainer.
+  arrays = trainer.policy_params(state)
+  normalised = jnp.clip((obs - arrays["obs_mean"]) / arrays["obs_std"], -5.0, 5.0)
+  np.testing.assert_allclose(np.asarray(trainer.networks.policy.apply(arrays["policy"], normalised)[0]),
+                             np.asarray(mean), rtol=1e-6)
 
 
 def test_env_with_mismatched_cost_discount_is_rejected():

@@ -3,6 +3,7 @@ Eq. (12), stopping early once the batch-mean KL(pi_theta || pi_theta_k) exceeds 
 
 from __future__ import annotations
 
+import chex
 import jax
 import jax.numpy as jnp
 
@@ -27,6 +28,7 @@ def policy_loss(policy_apply, params: Params, batch: Batch, lam: jax.Array, nu: 
   means, log_stds = policy_apply(params, batch.obs)
   kl = distributions.kl(means, log_stds, batch.old_means, batch.old_log_stds)
   ratio = jnp.exp(distributions.log_prob(means, log_stds, batch.actions) - batch.old_log_probs)
+  chex.assert_equal_shape([kl, ratio, batch.advantages, batch.cost_advantages])  # no silent [B, B] broadcast
   gate = jax.lax.stop_gradient((kl <= eta).astype(kl.dtype))
   combined_advantages = batch.advantages - nu * batch.cost_advantages
   per_sample = (kl - ratio * combined_advantages / lam) * gate
