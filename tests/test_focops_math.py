@@ -225,3 +225,28 @@ def test_clip_by_global_norm_matches_torch_rule():
 def test_linear_anneal_matches_original_lambda_lr():
   scales = [float(optim.linear_anneal(jnp.int32(i), 4)) for i in range(6)]
   assert scales == pytest.approx([1.0, 0.75, 0.5, 0.25, 0.0, 0.0])
+
+
+# ---- episode statistics and J_C-hat ----
+
+def _transitions(done, episode_cost, episode_discounted_cost):
+  from focops_jax.rollout import Transition
+  zeros = jnp.zeros_like(done)
+  return Transition(obs=zeros[..., None], action=zeros[..., None], reward=zeros, cost=zeros, done=done,
+                    truncation=zeros, final_obs=zeros[..., None], episode_return=episode_cost * 2.0,
+                    episode_cost=episode_cost, episode_discounted_cost=episode_discounted_cost,
+                    episode_length=zeros)
+
+
+def test_cost_estimate_averages_only_finished_episodes_in_the_threshold_unit():
+  from focops_jax import episodes
+  done = jnp.array([[0.0, 1.0], [1.0, 0.0], [0.0, 1.0]])
+  # Stale statistics where done == 0 must not leak into the means.
+  episode_cost = jnp.array([[99.0, 4.0], [6.0, 99.0], [99.0, 8.0]])
+  summary = episodes.summarize(_transitions(done, episode_cost, episode_cost / 2.0))
+  assert float(summary.episodes_finished) == 3.0
+  assert float(summary.episode_return) == pytest.approx(12.0)
+  assert float(episodes.cost_estimate(summary, threshold_is_discounted=False)) == pytest.approx(6.0)
+  assert float(episodes.cost_estimate(summary, threshold_is_discounted=True)) == pytest.approx(3.0)
+  none = episodes.summarize(_transitions(jnp.zeros((3, 2)), episode_cost, episode_cost))
+  assert float(none.episodes_finished) == 0.0 and math.isnan(float(episodes.cost_estimate(none, True)))
