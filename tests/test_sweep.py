@@ -1,0 +1,107 @@
+"""Sweeps: a vmapped grid equals its runs made one by one, compiles once, and writes tidy results."""
+
+import csv
+import os
+
+import jax
+import numpy as np
+import pytest
+
+import probe_envs  # noqa: F401  (registers the probe envs)
+from experiments import grid
+from experiments.sweep import last_episodes_mean, run_sweep
+from focops_jax.cli import SweepArgs, sweep_plan
+from focops_jax.config import TrainConfig
+from focops_jax.train import make_train
+
+CONFIG = TrainConfig(env="probe-speed", num_envs=4, unroll_length=32, minibatch_size=32, num_epochs=2,
+                     total_samples=128 * 6)
+AXES = {"lam": (0.5, 2.0), "nu_max": (0.0, float("inf"))}
+SEEDS = (0, 3)
+
+
+@pytest.fixture(scope="module")
+def swept(tmp_path_factory):
+  out = tmp_path_factory.mktemp("sweep")
+  result = run_sweep(CONFIG, AXES, SEEDS, out_dir=str(out), progress_every=3, log=lambda line: None)
+  return result, out
+
+
+def test_grid_compiles_once_and_covers_the_cartesian_product(swept):
+  result, _ = swept
+  assert result.traces == 1
+  assert len(result.points) == 2 * 2 * 2
+  assert {(p["lam"], p["nu_max"], p["seed"]) for p in result.points} == {
+      (l, n, s) for l in AXES["lam"] for n in AXES["nu_max"] for s in SEEDS}
+  assert result.metrics["samples"].shape == (8, CONFIG.num_iterations)
+
+
+def test_grid_runs_equal_the_same_runs_made_one_by_one(swept):
+  result, _ = swept
+  trainer = make_train(CONFIG)
+  base = trainer.hparams()
+  for run in (0, 3, 5):
+    hp = grid.stack_hparams(base, [result.points[run]])
+    hp = jax.tree.map(lambda x: x[0], hp)
+    _, single = trainer.train(None, hp)
+    for name in ("episode_return", "nu", "kl", "policy_loss", "value_loss"):
+      np.testing.assert_allclose(result.metrics[name][run], np.asarray(single[name]), rtol=2e-4, atol=2e-5,
+                                 err_msg=f"run {run} {name}")
+
+
+def test_grid_points_differ_where_their_hyperparameters_do(swept):
+  result, _ = swept
+  # nu_max = 0 pins nu at 0; nu_max = inf lets it grow (the probe starts above its threshold? it may not):
+  nu = result.metrics["nu"]
+  pinned = [i for i, p in enumerate(result.points) if p["nu_max"] == 0.0]
+  assert np.all(nu[pinned] == 0.0)
+  # different seeds give different trajectories
+  a, b = result.points.index({"lam": 0.5, "nu_max": 0.0, "seed": 0}), result.points.index(
+      {"lam": 0.5, "nu_max": 0.0, "seed": 3})
+  assert not np.allclose(result.metrics["policy_loss"][a], result.metrics["policy_loss"][b])
+
+
+def test_tidy_csv_has_a_row_per_run_and_iteration_with_every_hyperparameter(swept):
+  result, out = swept
+  with open(os.path.join(out, "results.csv")) as f:
+    rows = list(csv.DictReader(f))
+  assert len(rows) == 8 * CONFIG.num_iterations
+  for column in ("run", "lam", "nu_max", "seed", "delta", "iteration", "samples", "episode_return", "nu"):
+    assert column in rows[0]
+  run5 = [r for r in rows if r["run"] == "5"]
+  assert float(run5[0]["lam"]) == result.points[5]["lam"]
+  assert [int(r["iteration"]) for r in run5] == list(range(1, CONFIG.num_iterations + 1))
+  with open(os.path.join(out, "summary.csv")) as f:
+    summary = list(csv.DictReader(f))
+  assert len(summary) == 8 and float(summary[2]["nu_max"]) == result.points[2]["nu_max"]
+
+
+def test_last_episodes_mean_weights_iterations_by_their_episode_counts():
+  values = np.array([100.0, 1.0, 2.0, np.nan])
+  episodes = np.array([50, 60, 40, 0])
+  assert last_episodes_mean(values, episodes, count=100) == pytest.approx((1 * 60 + 2 * 40) / 100)
+  assert last_episodes_mean(values, episodes, count=101) == pytest.approx((100 * 50 + 60 + 80) / 150)
+  assert np.isnan(last_episodes_mean(values[3:], episodes[3:]))
+
+
+@pytest.mark.parametrize("flags, message", [
+    (dict(lam="0,-1"), "--lam: '0' must be > 0"),
+    (dict(nu_max="abc"), "--nu-max: 'abc' is not a number"),
+    (dict(nu_max="-inf"), "--nu-max"),
+    (dict(delta="0.01,,0.02"), "--delta"),
+    (dict(seeds="-2"), "--seeds"),
+    (dict(samples="many"), "--samples"),
+    (dict(axis=("bogus=1",)), "--axis"),
+    (dict(env="no-such-env"), "unknown env"),
+    (dict(num_envs=3, minibatch_size=100), "must divide"),
+])
+def test_bad_sweep_flags_fail_with_the_flag_named(flags, message):
+  with pytest.raises(ValueError, match=message.replace("(", r"\(").replace("*", r"\*")):
+    sweep_plan(SweepArgs(**flags))
+
+
+def test_sweep_plan_parses_a_paper_style_grid():
+  config, axes, seeds = sweep_plan(SweepArgs(env="hopper-speed", lam="0.1,1.5", nu_max="1,inf", seeds="3",
+                                             samples="1e6"))
+  assert axes == {"lam": (0.1, 1.5), "nu_max": (1.0, float("inf"))}
+  assert seeds == (0, 1, 2) and config.total_samples == 1_000_000
