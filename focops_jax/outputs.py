@@ -14,7 +14,7 @@ from typing import Any, Mapping
 import jax
 import numpy as np
 
-from benchmarks.results_io import device_name, git_commit, versions, write_atomic
+from benchmarks.results_io import device_name, git_commit, versions, write_atomic  # noqa: F401 (re-exported)
 
 
 def _jsonable(value: Any) -> Any:
