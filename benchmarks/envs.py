@@ -11,6 +11,8 @@ benchmarks/results/<device-slug>.json with kind "env_only".
 from __future__ import annotations
 
 import argparse
+import contextlib
+import fcntl
 import sys
 import time
 
@@ -21,8 +23,25 @@ import envs_mjx
 from benchmarks import results_io
 
 
-def measure(name: str, num_envs: int, num_steps: int, repeats: int = 2) -> dict:
-  env = envs_mjx.make(name)
+@contextlib.contextmanager
+def exclusive(lock_path: str | None):
+  """Hold an exclusive file lock (if a path is given): several benchmark processes can then compile in
+  parallel on the host while their timed sections never share the accelerator."""
+  if lock_path is None:
+    yield
+    return
+  with open(lock_path, "w") as handle:
+    fcntl.flock(handle, fcntl.LOCK_EX)
+    try:
+      yield
+    finally:
+      fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def measure(name: str, num_envs: int, num_steps: int, repeats: int = 2, lock_path: str | None = None) -> dict:
+  from focops_jax.envs import make_env  # the MJX tasks plus any registered extra env (probe envs)
+
+  env = make_env(name)
   keys = jax.random.split(jax.random.key(0), num_envs)
   actions = jax.random.uniform(jax.random.key(1), (num_envs, env.action_size), minval=-1.0, maxval=1.0)
   step = jax.vmap(env.step)
@@ -39,14 +58,15 @@ def measure(name: str, num_envs: int, num_steps: int, repeats: int = 2) -> dict:
   t0 = time.perf_counter()
   compiled = jax.jit(rollout).lower(state).compile()
   compile_s = time.perf_counter() - t0
-  state, _ = compiled(state)  # warm-up
-  jax.block_until_ready(state)
-  best = float("inf")
-  for _ in range(repeats):
-    t0 = time.perf_counter()
-    state, episodes = compiled(state)
+  with exclusive(lock_path):
+    state, _ = compiled(state)  # warm-up
     jax.block_until_ready(state)
-    best = min(best, time.perf_counter() - t0)
+    best = float("inf")
+    for _ in range(repeats):
+      t0 = time.perf_counter()
+      state, episodes = compiled(state)
+      jax.block_until_ready(state)
+      best = min(best, time.perf_counter() - t0)
   return dict(kind="env_only", env=name, num_envs=num_envs, num_runs=1, unroll_length=num_steps,
               batch_size=num_envs * num_steps, steps_per_sec=num_envs * num_steps / best,
               compile_s=compile_s, run_s=best, episodes_ended=int(episodes))
@@ -59,6 +79,8 @@ def main(argv=None) -> int:
                       help="num_envs values (default: 1 8 64 on CPU, 1 64 1024 4096 16384 on GPU)")
   parser.add_argument("--steps", type=int, default=None, help="steps per scan (default 100 CPU / 1000 GPU)")
   parser.add_argument("--out", default=None, help="results JSON (default benchmarks/results/<device>.json)")
+  parser.add_argument("--lock", default=None,
+                      help="file lock serialising the timed sections of parallel benchmark processes")
   args = parser.parse_args(argv)
   on_cpu = jax.devices()[0].platform == "cpu"
   names = args.envs or list(envs_mjx.names())
@@ -70,10 +92,11 @@ def main(argv=None) -> int:
   rows = []
   for name in names:
     for width in widths:
-      row = measure(name, width, num_steps)
+      row = measure(name, width, num_steps, lock_path=args.lock)
       rows.append(row)
       print(f"{name:<18}{width:>9}{row['steps_per_sec']:>14,.0f}{row['compile_s']:>11.1f}", flush=True)
-      results_io.merge_rows(out, [row])  # after each row: a killed run keeps what it measured
+      with exclusive(args.lock):  # parallel processes share one results file
+        results_io.merge_rows(out, [row])  # after each row: a killed run keeps what it measured
   return 0
 
 

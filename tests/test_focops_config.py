@@ -5,7 +5,7 @@ import math
 import jax.numpy as jnp
 import pytest
 
-import probe_envs
+from focops_jax import probe_envs
 from focops_jax import envs
 from focops_jax.config import TRACED_FIELDS, HParams, TrainConfig, paper_config
 

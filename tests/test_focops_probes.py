@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import probe_envs
+from focops_jax import probe_envs
 from focops_jax import normalization
 from focops_jax.config import TrainConfig
 from focops_jax.train import make_train

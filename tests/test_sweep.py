@@ -7,7 +7,7 @@ import jax
 import numpy as np
 import pytest
 
-import probe_envs  # noqa: F401  (registers the probe envs)
+from focops_jax import probe_envs  # noqa: F401  (registers the probe envs)
 from experiments import grid
 from experiments.sweep import last_episodes_mean, run_sweep
 from focops_jax.cli import SweepArgs, sweep_plan

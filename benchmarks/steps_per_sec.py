@@ -1,0 +1,153 @@
+"""Training speed side by side, one process, one device: env-only stepping, FOCOPS, brax PPO, scaling.
+
+    python -m benchmarks.steps_per_sec                 # the suite for this device (CPU: tiny; GPU: full)
+    python -m benchmarks.steps_per_sec --suite smoke   # seconds; CI runs it once
+
+Rows (benchmarks/results/<device-slug>.json, see benchmarks/results_io.py):
+  env_only  jit(vmap(step)) in a scan with fixed actions and auto-reset (the upper bound)
+  focops    FOCOPS training: batch samples x iterations / wall time, compile excluded (KL early stop off,
+            so every epoch runs and the work equals brax PPO's)
+  brax_ppo  brax.training.agents.ppo.train on the same MJX task and the same num_envs, unroll length,
+            minibatch count and epochs (its own 'training/sps', eval and compile excluded)
+  focops rows with num_runs > 1: a vmapped grid of runs at the paper's per-run settings; aggregate steps/s
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import time
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+import envs_mjx
+from benchmarks import envs as env_bench
+from benchmarks import results_io
+
+
+@dataclasses.dataclass(frozen=True)
+class Setting:
+  env: str
+  num_envs: int
+  unroll_length: int
+  num_minibatches: int
+  num_epochs: int
+
+  @property
+  def batch_size(self) -> int:
+    return self.num_envs * self.unroll_length
+
+
+def _row(kind: str, s: Setting, steps_per_sec: float, compile_s: float, num_runs: int = 1, **extra) -> dict:
+  return dict(kind=kind, env=s.env, num_envs=s.num_envs, num_runs=num_runs, unroll_length=s.unroll_length,
+              batch_size=s.batch_size, num_minibatches=s.num_minibatches, num_epochs=s.num_epochs,
+              steps_per_sec=steps_per_sec, compile_s=compile_s, num_devices=1, **extra)
+
+
+def focops_config(s: Setting, iterations: int):
+  from focops_jax.config import paper_config
+
+  # delta = 1e9: no early stop, so FOCOPS does all num_epochs and its work matches brax PPO's.
+  return paper_config(s.env, num_envs=s.num_envs, unroll_length=s.unroll_length,
+                      minibatch_size=s.batch_size // s.num_minibatches, num_epochs=s.num_epochs,
+                      total_samples=s.batch_size * iterations, delta=1e9, eta=1e9)
+
+
+def measure_focops(s: Setting, iterations: int, num_runs: int = 1) -> dict:
+  from experiments import grid
+  from focops_jax.train import make_train
+
+  trainer = make_train(focops_config(s, iterations))
+  base = trainer.hparams()
+  hp = grid.stack_hparams(base, [{"seed": i} for i in range(num_runs)])
+  init = jax.jit(jax.vmap(lambda h: trainer.init(None, h)))
+  run = jax.jit(jax.vmap(lambda st, h: trainer.run(st, h, num_iterations=iterations)), donate_argnums=0)
+  state = init(hp)
+  jax.block_until_ready(state)
+  t0 = time.perf_counter()
+  program = run.lower(state, hp).compile()
+  compile_s = time.perf_counter() - t0
+  state, metrics = program(state, hp)  # warm-up
+  jax.block_until_ready(metrics)
+  t0 = time.perf_counter()
+  state, metrics = program(state, hp)
+  jax.block_until_ready(metrics)
+  wall = time.perf_counter() - t0
+  samples = num_runs * iterations * s.batch_size
+  return _row("focops", s, samples / wall, compile_s, num_runs=num_runs, iterations=iterations, run_s=wall,
+              epochs_mean=float(jnp.mean(metrics["epochs"])))
+
+
+def measure_brax_ppo(s: Setting, iterations: int) -> dict:
+  if not hasattr(jax, "device_put_replicated"):  # removed from jax's namespace; brax 0.14.2 still calls it
+    from jax._src import api as _api
+    jax.device_put_replicated = _api.device_put_replicated
+  from brax.training.agents.ppo import train as ppo
+
+  env = envs_mjx.make(s.env, wrap=False)  # brax wraps the bare task with its own episode/auto-reset wrappers
+  sps: list[float] = []
+  t0 = time.perf_counter()
+  ppo.train(environment=env, num_timesteps=2 * iterations * s.batch_size, num_evals=3, num_envs=s.num_envs,
+            episode_length=1000, unroll_length=s.unroll_length, batch_size=s.num_envs // s.num_minibatches,
+            num_minibatches=s.num_minibatches, num_updates_per_batch=s.num_epochs, learning_rate=3e-4,
+            entropy_cost=0.0, discounting=0.99, normalize_observations=True, num_eval_envs=16, seed=0,
+            progress_fn=lambda step, m: sps.append(float(m["training/sps"])) if "training/sps" in m else None)
+  total = time.perf_counter() - t0
+  # brax's first training epoch includes its compile; the last one is steady state.
+  return _row("brax_ppo", s, sps[-1], compile_s=float("nan"), iterations=iterations, total_s_incl_compile=total)
+
+
+def suite(name: str) -> dict[str, Any]:
+  if name == "smoke":  # CI: a probe env (no MJX compile), every code path once
+    return dict(env="probe-speed", widths=[4], unroll=8, minibatches=2, epochs=2, iterations=2,
+                env_steps=20, runs=[2], brax=False, paper_runs_iterations=1,
+                paper=Setting("probe-speed", 4, 16, 2, 2))
+  if name == "cpu":
+    return dict(env="hopper-speed", widths=[8, 32], unroll=16, minibatches=4, epochs=4, iterations=4,
+                env_steps=100, runs=[1, 4], brax=True, paper_runs_iterations=2,
+                paper=Setting("hopper-speed", 32, 64, 32, 10))
+  return dict(env="ant-speed", widths=[256, 1024, 4096], unroll=10, minibatches=32, epochs=4, iterations=20,
+              env_steps=1000, runs=[1, 8, 32, 128], brax=True, paper_runs_iterations=10,
+              paper=Setting("ant-speed", 32, 64, 32, 10))
+
+
+def main(argv=None) -> int:
+  parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+  parser.add_argument("--suite", choices=("smoke", "cpu", "gpu"), default=None,
+                      help="default: gpu on an accelerator, else cpu")
+  parser.add_argument("--env", default=None)
+  parser.add_argument("--skip", nargs="*", default=(), choices=("env_only", "focops", "brax_ppo", "runs"))
+  parser.add_argument("--out", default=None)
+  args = parser.parse_args(argv)
+  cfg = suite(args.suite or ("cpu" if jax.devices()[0].platform == "cpu" else "gpu"))
+  from focops_jax import probe_envs  # noqa: F401  (registers probe-* envs, used by the smoke suite)
+  env = args.env or cfg["env"]
+  out = args.out or results_io.default_results_path()
+  print(f"device: {results_io.device_name()} -> {out}", flush=True)
+
+  def record(row: dict) -> None:
+    results_io.merge_rows(out, [row])  # after each row: a killed run keeps what it measured
+    print(f"{row['kind']:<9} {row['env']:<14} envs {row['num_envs']:>6} runs {row['num_runs']:>4} "
+          f"unroll {row['unroll_length']:>4}: {row['steps_per_sec']:>12,.0f} steps/s  compile {row['compile_s']:.1f} s",
+          flush=True)
+
+  for width in cfg["widths"]:
+    s = Setting(env, width, cfg["unroll"], cfg["minibatches"], cfg["epochs"])
+    if "env_only" not in args.skip:
+      record(env_bench.measure(env, width, cfg["env_steps"]))
+    if "focops" not in args.skip:
+      record(measure_focops(s, cfg["iterations"]))
+    if cfg["brax"] and "brax_ppo" not in args.skip:
+      record(measure_brax_ppo(s, cfg["iterations"]))
+  if "runs" not in args.skip:
+    paper = dataclasses.replace(cfg["paper"], env=env)
+    for runs in cfg["runs"]:
+      record(measure_focops(paper, cfg["paper_runs_iterations"], num_runs=runs))
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(main())

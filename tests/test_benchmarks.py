@@ -1,0 +1,36 @@
+"""The benchmark scripts run end to end (smoke size, on a probe env) and write the results schema."""
+
+import json
+
+from benchmarks import results_io, steps_per_sec
+
+REQUIRED = ("kind", "env", "num_envs", "num_runs", "unroll_length", "batch_size", "steps_per_sec", "compile_s")
+
+
+def test_smoke_suite_writes_rows_with_the_documented_fields(tmp_path):
+  out = tmp_path / "bench.json"
+  assert steps_per_sec.main(["--suite", "smoke", "--out", str(out)]) == 0
+  doc = json.loads(out.read_text())
+  assert doc["device"] and doc["commit"] and "jax" in doc["versions"]
+  kinds = {(r["kind"], r["num_runs"]) for r in doc["rows"]}
+  assert kinds == {("env_only", 1), ("focops", 1), ("focops", 2)}
+  for row in doc["rows"]:
+    assert all(key in row for key in REQUIRED)
+    assert row["steps_per_sec"] > 0 and row["compile_s"] >= 0
+  focops = [r for r in doc["rows"] if r["kind"] == "focops" and r["num_runs"] == 1][0]
+  assert focops["batch_size"] == focops["num_envs"] * focops["unroll_length"]
+  assert focops["epochs_mean"] == 2.0  # early stop off: every epoch runs
+
+
+def test_merge_rows_replaces_rows_with_the_same_key(tmp_path):
+  path = str(tmp_path / "r.json")
+  row = dict(kind="env_only", env="x", num_envs=1, num_runs=1, unroll_length=5, steps_per_sec=1.0)
+  results_io.merge_rows(path, [row])
+  results_io.merge_rows(path, [dict(row, steps_per_sec=2.0), dict(row, num_envs=2)])
+  rows = json.load(open(path))["rows"]
+  assert sorted((r["num_envs"], r["steps_per_sec"]) for r in rows) == [(1, 2.0), (2, 1.0)]
+
+
+def test_device_slug_names_cards_simply():
+  assert results_io.device_slug("NVIDIA H100 80GB HBM3") == "nvidia-h100"
+  assert results_io.device_slug("NVIDIA H200") == "nvidia-h200"
