@@ -79,6 +79,7 @@ def main(argv=None) -> int:
                       help="num_envs values (default: 1 8 64 on CPU, 1 64 1024 4096 16384 on GPU)")
   parser.add_argument("--steps", type=int, default=None, help="steps per scan (default 100 CPU / 1000 GPU)")
   parser.add_argument("--out", default=None, help="results JSON (default benchmarks/results/<device>.json)")
+  parser.add_argument("--repeats", type=int, default=2, help="timed runs after the warm-up (best is kept)")
   parser.add_argument("--lock", default=None,
                       help="file lock serialising the timed sections of parallel benchmark processes")
   args = parser.parse_args(argv)
@@ -92,7 +93,7 @@ def main(argv=None) -> int:
   rows = []
   for name in names:
     for width in widths:
-      row = measure(name, width, num_steps, lock_path=args.lock)
+      row = measure(name, width, num_steps, repeats=args.repeats, lock_path=args.lock)
       rows.append(row)
       print(f"{name:<18}{width:>9}{row['steps_per_sec']:>14,.0f}{row['compile_s']:>11.1f}", flush=True)
       with exclusive(args.lock):  # parallel processes share one results file

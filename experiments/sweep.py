@@ -144,11 +144,30 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
   if out_dir is not None:
     write_tidy_csv(os.path.join(out_dir, "results.csv"), config, points, result.hparams, metrics)
     write_summary(os.path.join(out_dir, "summary.csv"), config, result, trainer.env.threshold_is_discounted)
+    plot_sweep(os.path.join(out_dir, "curves.png"), config, result, float(base.cost_threshold),
+               trainer.env.threshold_is_discounted)
     outputs.write_json(os.path.join(out_dir, "sweep.json"), outputs.run_manifest(config, {
         "axes": {k: list(v) for k, v in axes.items()}, "seeds": list(seeds), "num_runs": num_real,
         "runs_per_group": runs_per_group, "wall_s": wall, "compile_s": compile_s,
         "total_samples_all_runs": int(num_real * num_iterations * config.batch_size)}))
   return result
+
+
+def plot_sweep(path: str, config: TrainConfig, result: SweepResult, threshold: float,
+               threshold_is_discounted: bool) -> None:
+  """Learning curves: one line per grid point (mean over its seeds, band = min..max), threshold drawn."""
+  from focops_jax.plotting import plot_sweep_curves
+
+  cost_key = "episode_discounted_cost" if threshold_is_discounted else "episode_cost"
+  groups: dict[str, list[int]] = {}
+  for run, point in enumerate(result.points):
+    label = ", ".join(f"{k}={v:g}" for k, v in point.items() if k not in ("seed", "eta")) or config.algo
+    groups.setdefault(label, []).append(run)
+  m = result.metrics
+  series = {f"{label} ({len(runs)} seeds)": (m["episode_return"][runs], m[cost_key][runs])
+            for label, runs in groups.items()}
+  plot_sweep_curves(m["samples"][0], series, path, threshold=threshold,
+                    cost_label=cost_key.replace("_", " "), title=f"{config.algo} on {config.env}")
 
 
 def _concat_iterations(chunks: list[Mapping[str, np.ndarray]]) -> dict[str, np.ndarray]:

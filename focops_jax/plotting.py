@@ -35,3 +35,42 @@ def plot_learning_curves(metrics: Mapping[str, np.ndarray], path: str, *, thresh
   fig.savefig(tmp, dpi=110, format=os.path.splitext(path)[1].lstrip(".") or "png")
   plt.close(fig)
   os.replace(tmp, path)
+
+
+def plot_sweep_curves(samples: np.ndarray, groups: Mapping[str, tuple[np.ndarray, np.ndarray]], path: str, *,
+                      threshold: float | None = None, cost_label: str = "episode discounted cost",
+                      title: str = "") -> None:
+  """Mean over seeds with a shaded band (min..max over seeds) per group; `groups` maps a label to
+  (returns [seeds, iterations], costs [seeds, iterations]), NaN where no episode ended."""
+  import warnings
+
+  import matplotlib
+
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as plt
+
+  fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), constrained_layout=True)
+  for label, series in groups.items():
+    for ax, values in zip(axes, series):
+      with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns: no episode ended there
+        mean, low, high = np.nanmean(values, 0), np.nanmin(values, 0), np.nanmax(values, 0)
+      ok = np.isfinite(mean)
+      (line,) = ax.plot(samples[ok], mean[ok], lw=1.5, label=label)
+      ax.fill_between(samples[ok], low[ok], high[ok], color=line.get_color(), alpha=0.2, lw=0)
+  axes[0].set_ylabel("episode return")
+  axes[1].set_ylabel(cost_label)
+  for ax in axes:
+    ax.set_xlabel("samples")
+    ax.grid(alpha=0.3)
+  if threshold is not None and np.isfinite(threshold):
+    axes[1].axhline(threshold, color="tab:red", ls="--", lw=1.2, label=f"threshold b = {threshold:g}")
+  axes[1].legend(loc="best", fontsize=8)
+  if title:
+    fig.suptitle(title)
+  folder = os.path.dirname(os.path.abspath(path))
+  os.makedirs(folder, exist_ok=True)
+  tmp = os.path.join(folder, ".tmp-" + os.path.basename(path))
+  fig.savefig(tmp, dpi=110, format="png")
+  plt.close(fig)
+  os.replace(tmp, path)

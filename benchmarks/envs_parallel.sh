@@ -1,0 +1,20 @@
+#!/usr/bin/env bash
+# Env-only benchmark of every task, one process per task: the compiles run in parallel on the host's
+# cores while a file lock keeps the timed sections from ever sharing the accelerator.
+#   benchmarks/envs_parallel.sh [LOGDIR] [-- extra args for benchmarks.envs, e.g. --widths 1 1024 --steps 200]
+set -uo pipefail
+logdir=${1:-/tmp/env-bench-logs}; shift || true
+[ "${1:-}" = "--" ] && shift
+mkdir -p "$logdir"
+lock=$(mktemp)
+export XLA_PYTHON_CLIENT_PREALLOCATE=false  # several processes share the accelerator's memory
+tasks=$(python3 -c "import envs_mjx; print(' '.join(envs_mjx.names()))" 2>/dev/null)
+pids=()
+for task in $tasks; do
+  python3 -m benchmarks.envs --envs "$task" --lock "$lock" "$@" > "$logdir/$task.log" 2>&1 &
+  pids+=($!)
+done
+rc=0
+for pid in "${pids[@]}"; do wait "$pid" || rc=1; done
+grep -h -v -i "warp\|warn" "$logdir"/*.log | grep -E "^[a-z0-9-]+ +[0-9]+ " | sort
+exit $rc
