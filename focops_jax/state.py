@@ -24,9 +24,17 @@ class AgentState(struct.PyTreeNode):
   nu: jax.Array
 
 
+class Guard(struct.PyTreeNode):
+  """The non-finite guard's verdict (see `focops_jax.train.NONFINITE_QUANTITIES`)."""
+
+  nonfinite: jax.Array         # int32 bit mask of the quantities that turned NaN/Inf; 0 while healthy
+  failed_iteration: jax.Array  # int32: the (1-based) iteration whose results were non-finite; 0 while healthy
+
+
 class TrainState(struct.PyTreeNode):
   agent: AgentState
   obs_stats: RunningStats
   env_state: Any      # batched env state, leaves [num_envs, ...]
   key: jax.Array
-  iteration: jax.Array  # int32: iterations done so far (drives the lr schedule)
+  iteration: jax.Array  # int32: iterations done so far (drives the lr schedule); stops at a failure
+  guard: Guard        # once it flags a failure the run is frozen at its last finite state

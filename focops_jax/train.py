@@ -11,6 +11,11 @@
 `key=None` in `init`/`train` derives the run's key from `hp.seed` (so a grid over seeds vmaps `hp` alone).
 All four are `jax.jit`-ed pure functions and compose with `jax.jit(...).lower`, `jax.vmap` over `hp`.
 `metrics` is a dict of arrays whose leading axis is the iteration (see `METRIC_NAMES`); it stays on device.
+
+Non-finite guard (inside the program): after each iteration the new state and metrics are checked for
+NaN/Inf (`NONFINITE_QUANTITIES`). A run that fails is frozen at its last finite state: `state.guard` records
+what failed and in which iteration, every later iteration leaves the state as it is, and its metrics are
+NaN (ints 0, `samples` stays) with `metrics["nonfinite"]` set. Under `vmap` each run is guarded on its own.
 """
 
 from __future__ import annotations
@@ -27,7 +32,7 @@ from focops_jax.algos.base import ConstraintEstimate
 from focops_jax.batch import make_batch
 from focops_jax.config import HParams, TrainConfig
 from focops_jax.networks import Networks
-from focops_jax.state import AgentState, TrainState
+from focops_jax.state import AgentState, Guard, TrainState
 
 METRIC_NAMES = (
     "samples",                  # env steps so far, this iteration's included (int32)
@@ -49,7 +54,43 @@ METRIC_NAMES = (
     "value_lr",
     "step_reward",              # mean reward and cost per env step of the batch
     "step_cost",
+    "nonfinite",                # int32 bit mask of NONFINITE_QUANTITIES (sticky); 0 while the run is healthy
 )
+
+# What the guard checks after each iteration; bit i of the mask is quantity i.
+NONFINITE_QUANTITIES = (
+    "observations",  # the envs' current observations or the running observation statistics
+    "reward_cost",   # the batch's mean reward or cost
+    "loss",          # any metric named *_loss (policy, value, cost value)
+    "params",        # network parameters and optimiser states
+    "nu",            # the Lagrange multiplier
+)
+
+
+def nonfinite_quantities(mask: int) -> list[str]:
+  """The names of the bits set in a `nonfinite` mask."""
+  return [name for bit, name in enumerate(NONFINITE_QUANTITIES) if int(mask) & (1 << bit)]
+
+
+def _any_nonfinite(tree: Any) -> jax.Array:
+  leaves = [x for x in jax.tree.leaves(tree) if jnp.issubdtype(x.dtype, jnp.inexact)]
+  if not leaves:
+    return jnp.zeros((), jnp.bool_)
+  return jnp.logical_not(jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves])))
+
+
+def nonfinite_mask(state: TrainState, metrics: dict[str, jax.Array]) -> jax.Array:
+  """Bit mask (int32) of the NONFINITE_QUANTITIES that are NaN/Inf in an iteration's new state and metrics."""
+  agent = state.agent
+  checks = {
+      "observations": _any_nonfinite((state.env_state.obs, state.obs_stats)),
+      "reward_cost": _any_nonfinite((metrics["step_reward"], metrics["step_cost"])),
+      "loss": _any_nonfinite([value for name, value in metrics.items() if name.endswith("_loss")]),
+      "params": _any_nonfinite([getattr(agent, f.name) for f in dataclasses.fields(agent) if f.name != "nu"]),
+      "nu": _any_nonfinite(agent.nu),
+  }
+  return sum(jnp.where(checks[name], jnp.int32(1 << bit), jnp.int32(0))
+             for bit, name in enumerate(NONFINITE_QUANTITIES))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -102,7 +143,8 @@ def make_train(cfg: TrainConfig, env: Any = None) -> Trainer:
         cost_value_opt_state=optim.adam_init(cost_value_params), nu=jnp.asarray(hp.nu_init, jnp.float32))
     return TrainState(agent=agent, obs_stats=normalization.init(networks.obs_size),
                       env_state=rollout.reset(env, env_key, cfg.num_envs), key=loop_key,
-                      iteration=jnp.zeros((), jnp.int32))
+                      iteration=jnp.zeros((), jnp.int32),
+                      guard=Guard(nonfinite=jnp.zeros((), jnp.int32), failed_iteration=jnp.zeros((), jnp.int32)))
 
   def iteration(state: TrainState, hp: HParams) -> tuple[TrainState, dict[str, jax.Array]]:
     key, rollout_key, update_key = jax.random.split(state.key, 3)
@@ -125,8 +167,8 @@ def make_train(cfg: TrainConfig, env: Any = None) -> Trainer:
     lr_scale = optim.linear_anneal(state.iteration, num_iterations) if cfg.anneal_lr else jnp.float32(1.0)
     agent, update_metrics = update(state.agent, batch, constraint, hp, lr_scale, update_key)
 
-    next_state = TrainState(agent=agent, obs_stats=normalization.update(state.obs_stats, transitions.obs),
-                            env_state=env_state, key=key, iteration=state.iteration + 1)
+    next_state = state.replace(agent=agent, obs_stats=normalization.update(state.obs_stats, transitions.obs),
+                               env_state=env_state, key=key, iteration=state.iteration + 1)
     metrics = {
         "samples": (state.iteration + 1) * cfg.batch_size,
         "episodes_finished": summary.episodes_finished,
@@ -141,8 +183,28 @@ def make_train(cfg: TrainConfig, env: Any = None) -> Trainer:
     }
     return next_state, metrics
 
+  def guarded_iteration(state: TrainState, hp: HParams) -> tuple[TrainState, dict[str, jax.Array]]:
+    next_state, metrics = iteration(state, hp)
+    found = nonfinite_mask(next_state, metrics)
+    healthy = state.guard.nonfinite == 0
+    advance = healthy & (found == 0)
+    guard = Guard(nonfinite=jnp.where(healthy, found, state.guard.nonfinite),
+                  failed_iteration=jnp.where(healthy & (found != 0), state.iteration + 1,
+                                             state.guard.failed_iteration))
+    # A select, not a cond: under vmap a cond becomes one anyway, and a healthy run's state passes unchanged.
+    kept = jax.tree.map(lambda new, old: jnp.where(advance, new, old), next_state, state).replace(guard=guard)
+
+    def frozen(name: str, value: jax.Array) -> jax.Array:
+      if name == "samples":
+        return state.iteration * cfg.batch_size
+      return jnp.full_like(value, jnp.nan) if jnp.issubdtype(value.dtype, jnp.inexact) else jnp.zeros_like(value)
+
+    metrics = {name: jnp.where(advance, value, frozen(name, value)) for name, value in metrics.items()}
+    metrics["nonfinite"] = guard.nonfinite
+    return kept, metrics
+
   def run_loop(state: TrainState, hp: HParams, length: int):
-    return jax.lax.scan(lambda s, _: iteration(s, hp), state, None, length=length)
+    return jax.lax.scan(lambda s, _: guarded_iteration(s, hp), state, None, length=length)
 
   def run(state: TrainState, hp: HParams, num_iterations: int):
     return run_loop(state, hp, num_iterations)
