@@ -6,6 +6,12 @@
 The grid is vmapped over its runs axis and stepped through in chunks of iterations (one compiled program
 for every chunk), so progress is printed and the tidy CSV rewritten between chunks. A grid that does not
 fit the device's memory is split into equal groups of runs (padded), which reuse the same program.
+
+With `checkpoint_every` > 0 the group's state and every metric so far are checkpointed (orbax) under
+`<out_dir>/checkpoints` at least every that many iterations and after each group; `resume=True` continues
+from the newest complete one and ends with exactly the files of an uninterrupted sweep. A run whose
+results turn non-finite is frozen by the trainer's guard while the others go on; `SweepResult.failures`
+lists it.
 """
 
 from __future__ import annotations
@@ -22,9 +28,9 @@ import jax
 import numpy as np
 
 from experiments import grid
-from focops_jax import outputs
+from focops_jax import checkpoint, outputs
 from focops_jax.config import TRACED_FIELDS, TrainConfig
-from focops_jax.train import make_train
+from focops_jax.train import make_train, nonfinite_quantities
 
 # Traced fields a sweep may vary (everything in HParams); `seed` comes from the seeds list.
 SWEEPABLE = tuple(name for name in TRACED_FIELDS if name != "seed")
@@ -39,6 +45,30 @@ class SweepResult:
   compile_s: float
   runs_per_group: int
   traces: int                             # times the per-chunk program was traced (1 = one compile)
+  # runs frozen by the non-finite guard: {"run", "label", "point", "iteration", "quantities"}
+  failures: list[dict[str, Any]] = dataclasses.field(default_factory=list)
+  resumed_from_step: int | None = None    # the checkpoint this process started from
+
+
+def sweep_identity(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: Sequence[int]) -> dict[str, Any]:
+  """What a sweep checkpoint must match to be resumed: the config, the axes and the seeds."""
+  return {"kind": "sweep", "config": config, "axes": {k: [float(v) for v in vs] for k, vs in axes.items()},
+          "seeds": [int(s) for s in seeds]}
+
+
+def point_label(point: Mapping[str, Any]) -> str:
+  return ", ".join(f"{k}={v:g}" for k, v in point.items())
+
+
+def find_failures(points: Sequence[Mapping[str, Any]], nonfinite: np.ndarray) -> list[dict[str, Any]]:
+  """Runs whose `nonfinite` mask ([runs, iterations]) became non-zero: where first, and what."""
+  failures = []
+  for run, masks in enumerate(np.asarray(nonfinite)):
+    bad = np.flatnonzero(masks)
+    if bad.size:
+      failures.append({"run": run, "label": point_label(points[run]), "point": dict(points[run]),
+                       "iteration": int(bad[0]) + 1, "quantities": nonfinite_quantities(int(masks[bad[0]]))})
+  return failures
 
 
 def last_episodes_mean(values: np.ndarray, episodes: np.ndarray, count: int = 100) -> float:
@@ -80,17 +110,37 @@ def device_memory_limit() -> int | None:
 
 def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: Sequence[int], *,
               out_dir: str | None = None, progress_every: int = 10, runs_per_group: int | None = None,
+              checkpoint_every: int = 0, resume: bool = False,
               log: Callable[[str], None] = print) -> SweepResult:
   unknown = sorted(set(axes) - set(SWEEPABLE))
   if unknown:
     raise ValueError(f"cannot sweep {unknown}: sweepable hyperparameters are {', '.join(SWEEPABLE)}")
+  if checkpoint_every < 0:
+    raise ValueError(f"checkpoint_every must be >= 0 (0 = no checkpoints), got {checkpoint_every}")
+  if (checkpoint_every > 0 or resume) and out_dir is None:
+    raise ValueError("checkpoints (checkpoint_every > 0 or resume) need an out_dir")
+  if resume and checkpoint_every == 0:
+    raise ValueError("resume needs checkpoints to go on writing: checkpoint_every must be > 0")
   points = grid.cartesian(axes, list(seeds))
   if config.eta is None and "delta" in axes and "eta" not in axes:
     points = [{**p, "eta": p["delta"]} for p in points]  # eta=None means the gate is 1[KL <= delta]
+  identity = sweep_identity(config, axes, seeds)
+  checkpoints, resume_meta = None, None
+  if checkpoint_every > 0:
+    checkpoint_dir = os.path.join(out_dir, "checkpoints")
+    resume_meta = checkpoint.check_run_folder(checkpoint_dir, resume=resume, expected=identity, out_flag="out_dir")
+    if resume_meta is not None:
+      if runs_per_group is not None and runs_per_group != resume_meta["runs_per_group"]:
+        raise ValueError(f"runs_per_group: the checkpointed sweep ran {resume_meta['runs_per_group']} runs per "
+                         f"group; resume it with that, not {runs_per_group}")
+      runs_per_group = int(resume_meta["runs_per_group"])  # the same groups: the same vmapped programs
+    checkpoints = checkpoint.Checkpointer(checkpoint_dir)
   trainer = make_train(config)
   base = trainer.hparams()
   num_iterations = config.num_iterations
-  chunk = max(d for d in range(1, min(progress_every, num_iterations) + 1) if num_iterations % d == 0)
+  resumed_group_iterations = 0 if resume_meta is None else int(resume_meta["group_iterations"]) % num_iterations
+  wanted = min(progress_every, checkpoint_every) if checkpoint_every > 0 else progress_every
+  chunk = checkpoint.chunk_size(num_iterations, wanted, resumed_group_iterations)
   traces = {"count": 0}
 
   def run_chunk(state, hp):
@@ -116,31 +166,69 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
   groups = grid.chunks(padded, runs_per_group)
   log(f"sweep {config.algo} on {config.env}: {num_real} runs ({len(groups)} group(s) of {runs_per_group}) x "
       f"{num_iterations} iterations x {config.batch_size} samples; device {outputs.device_name()}")
+  cost_key = "episode_discounted_cost" if trainer.env.threshold_is_discounted else "episode_cost"
 
-  all_metrics: list[dict[str, np.ndarray]] = []
-  for g, group in enumerate(groups):
+  all_metrics: list[dict[str, np.ndarray]] = []   # finished groups
+  start_group, restored_state, resumed_step = 0, None, None
+  if resume_meta is not None:
+    template = jax.eval_shape(init_runs, grid.stack_hparams(base, groups[0]))
+    restored = checkpoints.restore_newest(template, identity, log=log)
+    resumed_step, meta = restored.step, restored.meta
+    group, group_iterations = int(meta["group"]), int(meta["group_iterations"])
+    all_metrics = [restored.history[_group_key(g)] for g in range(group)]
+    if group_iterations == num_iterations:
+      all_metrics.append(restored.history[_group_key(group)])
+      start_group = group + 1
+    else:
+      start_group, restored_state = group, (restored.state, restored.history[_group_key(group)], group_iterations)
+    log(f"resuming from checkpoint step {resumed_step}: group {group + 1}/{len(groups)} at iteration "
+        f"{group_iterations}/{num_iterations}")
+  reported: set[int] = set()
+  for g in range(start_group, len(groups)):
+    group = groups[g]
     hp = grid.stack_hparams(base, group)
-    state = init_runs(hp)
-    group_chunks = []
-    for start in range(0, num_iterations, chunk):
+    if restored_state is not None and g == start_group:
+      state, history, first = restored_state
+      group_chunks = [history]
+    else:
+      state, group_chunks, first = init_runs(hp), [], 0
+    last_saved = first
+    for start in range(first, num_iterations, chunk):
       state, metrics = program(state, hp)
       metrics = jax.device_get(metrics)
       group_chunks.append(metrics)
-      cost_key = "episode_discounted_cost" if trainer.env.threshold_is_discounted else "episode_cost"
+      done = start + chunk
       episodes = np.asarray(metrics["episodes_finished"])
       ret = [last_episodes_mean(r, e, count=1) for r, e in zip(metrics["episode_return"], episodes)]
       cost = [last_episodes_mean(c, e, count=1) for c, e in zip(metrics[cost_key], episodes)]
-      log(f"group {g + 1}/{len(groups)} iter {start + chunk}/{num_iterations}: return {_spread(ret)}, "
+      log(f"group {g + 1}/{len(groups)} iter {done}/{num_iterations}: return {_spread(ret)}, "
           f"cost {_spread(cost)}, nu mean {np.mean(metrics['nu'][:, -1]):.3f}, {time.perf_counter() - t0:.0f} s")
-      if out_dir is not None:
-        partial = _concat_groups(all_metrics + [_concat_iterations(group_chunks)], num_real)
-        write_tidy_csv(os.path.join(out_dir, "results.csv"), config, points[:partial["samples"].shape[0]],
-                       _hparam_rows(base, points[:partial["samples"].shape[0]]), partial)
+      current = _concat_iterations(group_chunks)
+      for r in np.flatnonzero(np.asarray(metrics["nonfinite"])[:, -1]):
+        run = g * runs_per_group + int(r)
+        if run < num_real and run not in reported:
+          reported.add(run)
+          failure = find_failures([points[run]], current["nonfinite"][r:r + 1])[0]
+          log(f"run {run} ({failure['label']}): non-finite {', '.join(failure['quantities'])} at iteration "
+              f"{failure['iteration']}; frozen there, the other runs go on")
+      if out_dir is not None:  # finished groups in full, the current one up to this iteration
+        write_tidy_csv(os.path.join(out_dir, "results.csv"), config, points, _hparam_rows(base, points),
+                       all_metrics + [current])
+      due = checkpoint.checkpoint_due(done, last_saved, chunk, checkpoint_every, num_iterations)
+      if checkpoints is not None and due:
+        history = {_group_key(i): m for i, m in enumerate(all_metrics + [current])}
+        checkpoints.save(g * num_iterations + done, state, history, {
+            "kind": "sweep", "identity": identity, "runs_per_group": runs_per_group, "group": g,
+            "group_iterations": done, "num_groups": len(groups), "iteration": done})
+        last_saved = done
     all_metrics.append(_concat_iterations(group_chunks))
+  if checkpoints is not None:
+    checkpoints.close()
   metrics = _concat_groups(all_metrics, num_real)
   wall = time.perf_counter() - t0
   result = SweepResult(points=points, hparams=_hparam_rows(base, points), metrics=metrics, wall_s=wall,
-                       compile_s=compile_s, runs_per_group=runs_per_group, traces=traces["count"])
+                       compile_s=compile_s, runs_per_group=runs_per_group, traces=traces["count"],
+                       failures=find_failures(points, metrics["nonfinite"]), resumed_from_step=resumed_step)
   if out_dir is not None:
     write_tidy_csv(os.path.join(out_dir, "results.csv"), config, points, result.hparams, metrics)
     write_summary(os.path.join(out_dir, "summary.csv"), config, result, trainer.env.threshold_is_discounted)
@@ -149,8 +237,14 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
     outputs.write_json(os.path.join(out_dir, "sweep.json"), outputs.run_manifest(config, {
         "axes": {k: list(v) for k, v in axes.items()}, "seeds": list(seeds), "num_runs": num_real,
         "runs_per_group": runs_per_group, "wall_s": wall, "compile_s": compile_s,
-        "total_samples_all_runs": int(num_real * num_iterations * config.batch_size)}))
+        "total_samples_all_runs": int(num_real * num_iterations * config.batch_size),
+        "resumed_from_step": resumed_step,
+        "failures": [{k: v for k, v in f.items() if k != "point"} for f in result.failures]}))
   return result
+
+
+def _group_key(group: int) -> str:
+  return f"group_{group:03d}"
 
 
 def plot_sweep(path: str, config: TrainConfig, result: SweepResult, threshold: float,
@@ -189,17 +283,25 @@ def _hparam_rows(base: Any, points: Sequence[Mapping[str, Any]]) -> list[dict[st
   return rows
 
 
-def write_tidy_csv(path: str, config: TrainConfig, points, hparams, metrics: Mapping[str, np.ndarray]) -> None:
-  """One row per run x iteration; every traced hyperparameter in its own column."""
-  metric_names = ["samples"] + sorted(k for k in metrics if k != "samples")
+def write_tidy_csv(path: str, config: TrainConfig, points, hparams,
+                   metrics: Mapping[str, np.ndarray] | Sequence[Mapping[str, np.ndarray]]) -> None:
+  """One row per run x iteration; every traced hyperparameter in its own column. `metrics`: name ->
+  [runs, iterations], or a list of such blocks of consecutive runs whose iteration counts may differ (a
+  sweep in progress: the finished groups, then the current one so far); runs past `points` (padding) are
+  left out."""
+  blocks = [metrics] if isinstance(metrics, Mapping) else list(metrics)
+  metric_names = ["samples"] + sorted(k for k in blocks[0] if k != "samples")
   buffer = io.StringIO()
   writer = csv.writer(buffer)
   writer.writerow(["run", "env", "algo"] + list(TRACED_FIELDS) + ["iteration"] + metric_names)
-  num_runs, num_iterations = metrics["samples"].shape
-  for run in range(num_runs):
-    head = [run, config.env, config.algo] + [_fmt(hparams[run][name]) for name in TRACED_FIELDS]
-    for it in range(num_iterations):
-      writer.writerow(head + [it + 1] + [_fmt(metrics[name][run, it]) for name in metric_names])
+  run = 0
+  for block in blocks:
+    num_runs, num_iterations = block["samples"].shape
+    for index in range(min(num_runs, len(points) - run)):
+      head = [run, config.env, config.algo] + [_fmt(hparams[run][name]) for name in TRACED_FIELDS]
+      for it in range(num_iterations):
+        writer.writerow(head + [it + 1] + [_fmt(block[name][index, it]) for name in metric_names])
+      run += 1
   outputs.write_atomic(path, buffer.getvalue())
 
 
@@ -208,14 +310,16 @@ def write_summary(path: str, config: TrainConfig, result: SweepResult, threshold
   buffer = io.StringIO()
   writer = csv.writer(buffer)
   writer.writerow(["run", "env", "algo"] + list(TRACED_FIELDS) +
-                  ["last100_return", "last100_cost", "final_nu", "samples"])
+                  ["last100_return", "last100_cost", "final_nu", "samples", "status"])
   m = result.metrics
+  status = {f["run"]: f"nonfinite at iteration {f['iteration']}: {'+'.join(f['quantities'])}"
+            for f in find_failures(result.points, m["nonfinite"])}
   for run in range(m["samples"].shape[0]):
     episodes = m["episodes_finished"][run]
     writer.writerow([run, config.env, config.algo] + [_fmt(result.hparams[run][n]) for n in TRACED_FIELDS] + [
         _fmt(last_episodes_mean(m["episode_return"][run], episodes)),
         _fmt(last_episodes_mean(m[cost_key][run], episodes)),
-        _fmt(m["nu"][run, -1]), int(m["samples"][run, -1])])
+        _fmt(m["nu"][run, -1]), int(m["samples"][run, -1]), status.get(run, "ok")])
   outputs.write_atomic(path, buffer.getvalue())
 
 

@@ -1,7 +1,10 @@
 """`focops` command line: `focops train --env hopper-speed ...` (run `focops train --help`).
 
 Training runs as one compiled program per chunk of iterations (the same program is reused for every
-chunk), so the host only prints progress and writes files between chunks.
+chunk), so the host only prints progress and writes files between chunks. Every file is written atomically;
+the whole training state is checkpointed every `--checkpoint-every` iterations and `--resume` continues a
+killed run or sweep, bit for bit on the same device (docs/reliability.md). Exit codes: 0 done,
+2 bad input (nothing computed), 3 a run became non-finite (frozen; the last good checkpoint is kept).
 """
 
 from __future__ import annotations
@@ -44,15 +47,24 @@ class TrainArgs:
   """Run directory (default runs/<env>-<algo>-seed<seed>)."""
   progress_every: int = 5
   """Iterations per compiled chunk: progress is printed and metrics written after each chunk."""
+  checkpoint_every: int = 50
+  """Save a checkpoint (whole training state + metrics so far) at least every N iterations and at the end,
+  under <out>/checkpoints; 0 = never."""
+  resume: bool = False
+  """Continue the run in --out from its newest complete checkpoint (same settings as the run's own)."""
   plot: bool = True
   """Write curves.png (return and cost vs samples, threshold drawn)."""
   overrides: tyro.conf.OmitArgPrefixes[TrainOverrides] = dataclasses.field(default_factory=TrainOverrides)
 
 
-def _chunk_size(num_iterations: int, wanted: int) -> int:
-  """The largest divisor of num_iterations that is <= wanted: every chunk reuses one compiled program."""
-  wanted = max(1, min(wanted, num_iterations))
-  return max(d for d in range(1, wanted + 1) if num_iterations % d == 0)
+# Exit codes: bad input (argparse's own code), and a run stopped by the non-finite guard.
+EXIT_BAD_INPUT = 2
+EXIT_NONFINITE = 3
+
+
+def _check_count(flag: str, value: Any, minimum: int) -> None:
+  if not (isinstance(value, int) and not isinstance(value, bool) and value >= minimum):
+    raise ValueError(f"{flag}: expected an integer >= {minimum}, got {value!r}")
 
 
 def _fmt(x: float) -> str:
@@ -64,38 +76,85 @@ def config_from_args(args: TrainArgs) -> TrainConfig:
   return paper_config(args.env, **overrides)
 
 
-def train(args: TrainArgs) -> int:
-  import jax
-  import numpy as np
+@dataclasses.dataclass(frozen=True)
+class TrainPlan:
+  config: TrainConfig
+  run_dir: str
+  checkpoint_dir: str
+  resume_meta: dict[str, Any] | None  # the newest checkpoint's meta when resuming
 
-  from focops_jax import outputs, plotting
-  from focops_jax.train import make_train
+
+def train_identity(config: TrainConfig) -> dict[str, Any]:
+  """What a train checkpoint must match to be resumed: every config field."""
+  return {"kind": "train", "config": config}
+
+
+def train_plan(args: TrainArgs) -> TrainPlan:
+  """Validate every flag, the run folder and (with --resume) the checkpoint, before anything compiles."""
+  from focops_jax import checkpoint
 
   config = config_from_args(args)
+  _check_count("--progress-every", args.progress_every, 1)
+  _check_count("--checkpoint-every", args.checkpoint_every, 0)
+  if args.resume and args.checkpoint_every == 0:
+    raise ValueError("--resume needs checkpoints to go on writing: --checkpoint-every must be > 0")
   run_dir = args.out or os.path.join("runs", f"{config.env}-{config.algo}-seed{config.seed}")
-  os.makedirs(run_dir, exist_ok=True)
+  run_dir = checkpoint.ensure_writable_dir(run_dir, "--out")
+  checkpoint_dir = os.path.join(run_dir, "checkpoints")
+  meta = checkpoint.check_run_folder(checkpoint_dir, resume=args.resume, expected=train_identity(config))
+  return TrainPlan(config=config, run_dir=run_dir, checkpoint_dir=checkpoint_dir, resume_meta=meta)
+
+
+def _last_finished(metrics: dict[str, Any], key: str) -> float:
+  import numpy as np
+
+  finished = np.asarray(metrics["episodes_finished"]) > 0
+  return float(np.asarray(metrics[key])[finished][-1]) if finished.any() else float("nan")
+
+
+def train(args: TrainArgs) -> int:
+  import jax
+
+  from focops_jax import checkpoint, outputs, plotting
+  from focops_jax.train import make_train, nonfinite_quantities
+
+  plan = train_plan(args)
+  config, run_dir = plan.config, plan.run_dir
   trainer = make_train(config)
   hparams = trainer.hparams()
   env = trainer.env
   threshold = float(hparams.cost_threshold)
   outputs.write_json(os.path.join(run_dir, "config.json"), outputs.run_manifest(
       config, {"cost_threshold": threshold, "threshold_is_discounted": bool(env.threshold_is_discounted)}))
+  checkpoints = checkpoint.Checkpointer(plan.checkpoint_dir) if args.checkpoint_every > 0 else None
+  total = config.num_iterations
+  cost_key = "episode_discounted_cost" if env.threshold_is_discounted else "episode_cost"
 
-  chunk = _chunk_size(config.num_iterations, args.progress_every)
-  print(f"{config.algo} on {config.env}: {config.num_iterations} iterations x {config.batch_size} samples "
+  t0 = time.perf_counter()
+  chunks: list[dict[str, Any]] = []
+  done = 0
+  if plan.resume_meta is not None:
+    restored = checkpoints.restore_newest(jax.eval_shape(trainer.init, None, hparams), train_identity(config),
+                                          log=lambda line: print(line, file=sys.stderr, flush=True))
+    state, done = restored.state, int(restored.meta["iteration"])
+    chunks.append(restored.history)
+    _warn_if_versions_differ(restored.meta)
+    print(f"resuming {run_dir} from its checkpoint at iteration {done} of {total}", flush=True)
+  else:
+    state = trainer.init(None, hparams)  # key from hparams.seed
+  wanted = min(args.progress_every, args.checkpoint_every) if args.checkpoint_every else args.progress_every
+  chunk = checkpoint.chunk_size(total, wanted, done)
+  print(f"{config.algo} on {config.env}: {total} iterations x {config.batch_size} samples "
         f"({config.num_envs} envs x {config.unroll_length} steps), device {outputs.device_name()}, "
         f"b = {threshold:g} -> {run_dir}", flush=True)
-  t0 = time.perf_counter()
-  state = trainer.init(None, hparams)  # key from hparams.seed
-  chunks: list[dict[str, Any]] = []
-  cost_key = "episode_discounted_cost" if env.threshold_is_discounted else "episode_cost"
-  last_t, last_samples = None, 0
+  last_t, last_samples, last_saved = None, done * config.batch_size, done
   print(f"{'iter':>6} {'samples':>10} {'return':>10} {'cost':>9} {'nu':>7} {'kl':>8} {'epochs':>6} {'samples/s':>10}",
         flush=True)
-  for start in range(0, config.num_iterations, chunk):
+  for start in range(done, total, chunk):
     state, metrics = trainer.run(state, hparams, num_iterations=chunk)
     metrics = jax.device_get(metrics)
     chunks.append(metrics)
+    done = start + chunk
     now = time.perf_counter()
     samples = int(metrics["samples"][-1])
     if last_t is None:
@@ -103,24 +162,75 @@ def train(args: TrainArgs) -> int:
     else:
       rate, compile_note = (samples - last_samples) / (now - last_t), ""
     last_t, last_samples = now, samples
-    finished = np.asarray(metrics["episodes_finished"]) > 0
-    ret = float(np.asarray(metrics["episode_return"])[finished][-1]) if finished.any() else float("nan")
-    cost = float(np.asarray(metrics[cost_key])[finished][-1]) if finished.any() else float("nan")
-    print(f"{start + chunk:>6} {samples:>10,} {_fmt(ret):>10} {_fmt(cost):>9} {float(metrics['nu'][-1]):>7.3f} "
+    all_metrics = outputs.concat_metrics(chunks)
+    mask = int(metrics["nonfinite"][-1])
+    if mask:
+      failed_at = int(jax.device_get(state.guard.failed_iteration))
+      return _report_nonfinite(run_dir, checkpoints, all_metrics, failed_at, nonfinite_quantities(mask),
+                               last_saved if checkpoints and last_saved > 0 else None)
+    print(f"{done:>6} {samples:>10,} {_fmt(_last_finished(metrics, 'episode_return')):>10} "
+          f"{_fmt(_last_finished(metrics, cost_key)):>9} {float(metrics['nu'][-1]):>7.3f} "
           f"{float(metrics['kl'][-1]):>8.4f} {float(metrics['epochs'][-1]):>6.1f} {_fmt(rate):>10}{compile_note}",
           flush=True)
-    all_metrics = outputs.concat_metrics(chunks)
     outputs.write_metrics(run_dir, all_metrics)
+    if checkpoints is not None and checkpoint.checkpoint_due(done, last_saved, chunk, args.checkpoint_every, total):
+      checkpoints.save(done, state, all_metrics, {"kind": "train", "identity": train_identity(config),
+                                                  "iteration": done})
+      last_saved = done
+  all_metrics = outputs.concat_metrics(chunks)
+  outputs.write_metrics(run_dir, all_metrics)  # a resumed run that had nothing left to do rewrites them too
   wall = time.perf_counter() - t0
+  ret, cost = _last_finished(all_metrics, "episode_return"), _last_finished(all_metrics, cost_key)
   outputs.save_params(os.path.join(run_dir, "params.npz"), jax.device_get(trainer.policy_params(state)))
   if args.plot:
     plotting.plot_learning_curves(all_metrics, os.path.join(run_dir, "curves.png"), threshold=threshold,
                                   cost_key=cost_key, title=f"{config.algo} on {config.env}")
   outputs.write_json(os.path.join(run_dir, "summary.json"), {
-      "wall_s": wall, "samples": last_samples, "final_return": ret, "final_cost": cost,
-      "cost_threshold": threshold, "device": outputs.device_name()})
+      "wall_s": wall, "samples": int(all_metrics["samples"][-1]), "final_return": ret, "final_cost": cost,
+      "cost_threshold": threshold, "device": outputs.device_name(),
+      "resumed_from_iteration": None if plan.resume_meta is None else int(plan.resume_meta["iteration"])})
+  if checkpoints is not None:
+    checkpoints.close()
+  stale_failure = os.path.join(run_dir, "failure.json")
+  if os.path.exists(stale_failure):  # from an earlier attempt that this one got past: kept, renamed
+    os.replace(stale_failure, os.path.join(run_dir, "failure-superseded.json"))
   print(f"done in {wall:.1f} s: {run_dir}/metrics.csv, curves.png, params.npz", flush=True)
   return 0
+
+
+def _report_nonfinite(run_dir: str, checkpoints: Any, all_metrics: dict[str, Any], failed_at: int,
+                      quantities: list[str], last_checkpoint: int | None) -> int:
+  """Metrics up to the failing iteration, failure.json, a message on stderr; the last checkpoint stays."""
+  from focops_jax import outputs
+
+  upto = {name: values[:failed_at] for name, values in all_metrics.items()}
+  outputs.write_metrics(run_dir, upto)
+  where = (f"last good checkpoint: {os.path.join(checkpoints.directory, str(last_checkpoint))} (iteration "
+           f"{last_checkpoint})" if last_checkpoint is not None else "no checkpoint was written before it")
+  outputs.write_json(os.path.join(run_dir, "failure.json"), {
+      "error": "nonfinite", "iteration": failed_at, "quantities": quantities,
+      "last_good_checkpoint_iteration": last_checkpoint,
+      "last_good_checkpoint": None if last_checkpoint is None else os.path.join(checkpoints.directory,
+                                                                                 str(last_checkpoint))})
+  if checkpoints is not None:
+    checkpoints.close()
+  print(f"focops train: error: non-finite {', '.join(quantities)} at iteration {failed_at}: the run is frozen "
+        f"at iteration {failed_at - 1}'s state; {where}; metrics up to the failure in {run_dir}/metrics.csv, "
+        f"details in {run_dir}/failure.json", file=sys.stderr, flush=True)
+  return EXIT_NONFINITE
+
+
+def _warn_if_versions_differ(meta: dict[str, Any]) -> None:
+  import jax
+
+  from benchmarks.results_io import versions
+
+  now = {"backend": jax.default_backend(), **versions()}
+  then = {"backend": meta.get("backend"), **meta.get("versions", {})}
+  changed = [f"{k} {then.get(k)} -> {now.get(k)}" for k in sorted(set(now) | set(then)) if then.get(k) != now.get(k)]
+  if changed:
+    print(f"warning: resuming under other software than the checkpoint was written with ({'; '.join(changed)}): "
+          "the run goes on, but need not be bit-identical to an uninterrupted one", file=sys.stderr, flush=True)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -151,6 +261,11 @@ class SweepArgs:
   """Runs vmapped at once (default: as many as the device memory holds)."""
   progress_every: int = 10
   """Iterations per compiled chunk (progress and CSV after each)."""
+  checkpoint_every: int = 50
+  """Save a checkpoint (the group's state + every metric so far) at least every N iterations and after each
+  group, under <out>/checkpoints; 0 = never."""
+  resume: bool = False
+  """Continue the sweep in --out from its newest complete checkpoint (same grid and settings)."""
   out: Optional[str] = None
   """Output folder (default runs/sweep-<env>-<algo>)."""
 
@@ -187,22 +302,57 @@ def sweep_plan(args: SweepArgs) -> tuple[TrainConfig, dict[str, tuple[float, ...
   for name, values in axes.items():  # each grid point must itself be a valid config
     for value in values:
       config.replace(**{name: value})
+  _check_count("--progress-every", args.progress_every, 1)
+  _check_count("--checkpoint-every", args.checkpoint_every, 0)
+  if args.runs_per_group is not None:
+    _check_count("--runs-per-group", args.runs_per_group, 1)
   return config, axes, seeds
+
+
+def sweep_out_dir(args: SweepArgs, config: TrainConfig) -> str:
+  return args.out or os.path.join("runs", f"sweep-{config.env}-{config.algo}")
+
+
+def validate_sweep(args: SweepArgs) -> None:
+  """The flags (`sweep_plan`), the output folder and (with --resume) the checkpoint, before any compile."""
+  from experiments.sweep import sweep_identity
+  from focops_jax import checkpoint
+
+  config, axes, seeds = sweep_plan(args)
+  if args.resume and args.checkpoint_every == 0:
+    raise ValueError("--resume needs checkpoints to go on writing: --checkpoint-every must be > 0")
+  out = checkpoint.ensure_writable_dir(sweep_out_dir(args, config), "--out")
+  meta = checkpoint.check_run_folder(os.path.join(out, "checkpoints"), resume=args.resume,
+                                     expected=sweep_identity(config, axes, seeds))
+  if meta is not None and args.runs_per_group is not None and args.runs_per_group != meta["runs_per_group"]:
+    raise ValueError(f"--runs-per-group: the checkpointed sweep ran {meta['runs_per_group']} runs per group; "
+                     f"resume it with that (or leave the flag out), not {args.runs_per_group}")
 
 
 def sweep(args: SweepArgs) -> int:
   from experiments.sweep import run_sweep
 
+  validate_sweep(args)
   config, axes, seeds = sweep_plan(args)
-  out = args.out or os.path.join("runs", f"sweep-{config.env}-{config.algo}")
+  out = sweep_out_dir(args, config)
   result = run_sweep(config, axes, seeds, out_dir=out, progress_every=args.progress_every,
-                     runs_per_group=args.runs_per_group, log=lambda line: print(line, flush=True))
+                     runs_per_group=args.runs_per_group, checkpoint_every=args.checkpoint_every,
+                     resume=args.resume, log=lambda line: print(line, flush=True))
   print(f"done: {len(result.points)} runs in {result.wall_s:.1f} s (compile {result.compile_s:.1f} s) -> "
         f"{out}/results.csv, summary.csv", flush=True)
+  if result.failures:
+    for failure in result.failures:
+      print(f"focops sweep: error: run {failure['run']} ({failure['label']}) became non-finite "
+            f"({', '.join(failure['quantities'])}) at iteration {failure['iteration']} and was frozen there; "
+            "the other runs went on", file=sys.stderr, flush=True)
+    print(f"focops sweep: {len(result.failures)} of {len(result.points)} runs failed; their rows in "
+          f"{out}/results.csv carry nonfinite != 0 and NaN metrics from that iteration, summary.csv's status "
+          "says which", file=sys.stderr, flush=True)
+    return EXIT_NONFINITE
   return 0
 
 
-COMMANDS = {"train": (TrainArgs, train, config_from_args), "sweep": (SweepArgs, sweep, sweep_plan)}
+COMMANDS = {"train": (TrainArgs, train, train_plan), "sweep": (SweepArgs, sweep, validate_sweep)}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -216,7 +366,7 @@ def main(argv: list[str] | None = None) -> int:
     validate(args)  # before any compile: a clear message naming the field or flag, no traceback
   except ValueError as error:
     print(f"focops {argv[0]}: error: {error}", file=sys.stderr)
-    return 2
+    return EXIT_BAD_INPUT
   return command(args)
 
 
