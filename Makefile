@@ -3,6 +3,8 @@ PYTHON ?= python3
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
 ARGS   ?=
+# The main job: a short FOCOPS training on CPU; a fresh run folder each time (an existing one needs --resume).
+TRAIN_ARGS ?= --env hopper-speed --total-samples 100352 --out runs/demo-$(shell date +%Y%m%d-%H%M%S)
 
 .PHONY: train test setup clean
 
@@ -16,7 +18,7 @@ $(VENV)/.installed: requirements.lock pyproject.toml
 setup: $(VENV)/.installed
 
 train: setup
-	$(VENV)/bin/focops train $(ARGS)
+	$(VENV)/bin/focops train $(TRAIN_ARGS) $(ARGS)
 
 test: setup
 	$(PY) -m pytest $(ARGS)
