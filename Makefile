@@ -4,7 +4,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 ARGS   ?=
 # The main job: a short FOCOPS training on CPU; a fresh run folder each time (an existing one needs --resume).
-TRAIN_ARGS ?= --env hopper-speed --total-samples 100352 --out runs/demo-$(shell date +%Y%m%d-%H%M%S)
+TRAIN_ARGS ?= --env hopper-speed --total-samples 102400 --out runs/demo-$(shell date +%Y%m%d-%H%M%S)
 
 .PHONY: train test setup clean
 
