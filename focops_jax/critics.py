@@ -44,3 +44,16 @@ def critic_steps(agent: AgentState, value_apply: ValueApply, obs: jax.Array, val
   agent = agent.replace(value_params=value_params, value_opt_state=value_opt_state,
                         cost_value_params=cost_params, cost_value_opt_state=cost_opt_state)
   return agent, {"value_loss": value_error, "cost_value_loss": cost_error}
+
+
+def critic_iterations(agent: AgentState, value_apply: ValueApply, obs: jax.Array, value_targets: jax.Array,
+                      cost_value_targets: jax.Array, l2_coef: jax.Array, learning_rate: jax.Array, half: bool,
+                      num_steps: int) -> tuple[AgentState, dict[str, jax.Array]]:
+  """`num_steps` full-batch `critic_steps` (the second-order algorithms' "80 iterations", Table 3); the
+  metrics are means over the steps, each the squared error before its step."""
+
+  def step(agent: AgentState, _):
+    return critic_steps(agent, value_apply, obs, value_targets, cost_value_targets, l2_coef, learning_rate, half)
+
+  agent, metrics = jax.lax.scan(step, agent, None, length=num_steps)
+  return agent, jax.tree.map(jnp.mean, metrics)

@@ -7,7 +7,8 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from focops_jax import critics, distributions, epochs, lagrange, optim
+from focops_jax import distributions, lagrange
+from focops_jax.algos import first_order, surrogates
 from focops_jax.algos.base import ConstraintEstimate, UpdateFn
 from focops_jax.batch import Batch
 from focops_jax.config import HParams, TrainConfig
@@ -30,45 +31,20 @@ def policy_loss(policy_apply, params: Params, batch: Batch, lam: jax.Array, nu: 
   ratio = jnp.exp(distributions.log_prob(means, log_stds, batch.actions) - batch.old_log_probs)
   chex.assert_equal_shape([kl, ratio, batch.advantages, batch.cost_advantages])  # no silent [B, B] broadcast
   gate = jax.lax.stop_gradient((kl <= eta).astype(kl.dtype))
-  combined_advantages = batch.advantages - nu * batch.cost_advantages
+  combined_advantages = surrogates.lagrangian_advantages(batch, nu)
   per_sample = (kl - ratio * combined_advantages / lam) * gate
   return jnp.mean(per_sample), {"gate_fraction": jnp.mean(gate)}
 
 
 def make_update(cfg: TrainConfig, networks: Networks) -> UpdateFn:
-  half_value_loss = cfg.value_loss == "half_mse"
-
-  def mean_kl(policy_params: Params, batch: Batch) -> jax.Array:
-    means, log_stds = networks.policy_apply(policy_params, batch.obs)
-    return jnp.mean(distributions.kl(means, log_stds, batch.old_means, batch.old_log_stds))
-
   def update(agent: AgentState, batch: Batch, constraint: ConstraintEstimate, hp: HParams,
              lr_scale: jax.Array, key: jax.Array) -> tuple[AgentState, dict[str, jax.Array]]:
     # nu once per iteration, before the epochs, from this batch's J_C-hat (Algorithm 2).
     nu = lagrange.update_multiplier(agent.nu, constraint.cost_estimate, constraint.episodes_finished,
                                     hp.cost_threshold, hp.nu_lr, hp.nu_max)
-    policy_lr = hp.policy_lr * lr_scale
-    value_lr = hp.value_lr * lr_scale
-
-    def minibatch_step(agent: AgentState, minibatch: Batch):
-      agent, critic_metrics = critics.critic_steps(
-          agent, networks.value_apply, minibatch.obs, minibatch.value_targets, minibatch.cost_value_targets,
-          hp.l2_coef, value_lr, half_value_loss)
-      loss_fn = lambda params: policy_loss(networks.policy_apply, params, minibatch, hp.lam, nu, hp.eta)
-      policy_params, policy_opt_state, loss, aux, grad_norm = optim.gradient_step(
-          loss_fn, agent.policy_params, agent.policy_opt_state, policy_lr, hp.max_grad_norm)
-      agent = agent.replace(policy_params=policy_params, policy_opt_state=policy_opt_state)
-      return agent, {"policy_loss": loss, "policy_grad_norm": grad_norm, **aux, **critic_metrics}
-
-    def after_epoch(agent: AgentState):
-      kl = mean_kl(agent.policy_params, batch)
-      return kl > hp.delta, {"kl": kl}
-
-    agent, result = epochs.run_epochs(agent, batch, key, num_epochs=cfg.num_epochs,
-                                      minibatch_size=cfg.minibatch_size, minibatch_step=minibatch_step,
-                                      after_epoch=after_epoch)
-    metrics = {"nu": nu, "epochs": result.epochs, "policy_lr": policy_lr, "value_lr": value_lr,
-               **result.minibatch_means, **result.after_last_epoch}
-    return agent.replace(nu=nu), metrics
+    loss = lambda params, minibatch: policy_loss(networks.policy_apply, params, minibatch, hp.lam, nu, hp.eta)
+    agent, metrics = first_order.minibatch_epochs(agent, batch, key, cfg=cfg, networks=networks, hp=hp,
+                                                  lr_scale=lr_scale, policy_loss=loss, kl_limit=hp.delta)
+    return agent.replace(nu=nu), {"nu": nu, **metrics}
 
   return update
