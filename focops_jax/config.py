@@ -4,9 +4,10 @@
 and so need a recompile; its *traced* fields (`TRACED_FIELDS`) become `HParams`, a pytree of scalars that
 the compiled program takes as an argument, so a grid of them can be `jax.vmap`-ed in one compile.
 
-Defaults are Table 3 of the supplement for the speed-limit tasks; `paper_config` applies G.2.2 for the
-circle tasks. Where the original code (github.com/ymzhang01/focops) and the paper disagree, the choice is
-a field and its comment says which default we take and why.
+Defaults are Table 3 of the supplement's FOCOPS column for the speed-limit tasks; `paper_config(env,
+algo=...)` applies each algorithm's Table 3 column (`ALGORITHM_SETTINGS`) and G.2.2 for the circle tasks.
+Where the original code (github.com/ymzhang01/focops) and the paper disagree, the choice is a field and its
+comment says which default we take and why.
 """
 
 from __future__ import annotations
@@ -41,6 +42,10 @@ class HParams(struct.PyTreeNode):
   max_grad_norm: jax.Array   # policy gradient global-norm clip; inf disables
   init_log_std: jax.Array
   cost_threshold: jax.Array  # b
+  clip_ratio: jax.Array      # PPO / PPO-L: epsilon of Eq. (27)
+  cg_damping: jax.Array      # TRPO-L / CPO: H + damping * I in conjugate gradient
+  backtrack_coeff: jax.Array  # TRPO-L / CPO: line-search step ratio
+  cost_horizon: jax.Array    # CPO: J_C's gradient = cost_horizon * grad mean(ratio * raw centred A_C)
   seed: jax.Array
 
 
@@ -79,6 +84,12 @@ class TrainConfig:
   # `cost_discount`. Set, and `make_train` builds the env with this `cost_discount`, because J_C-hat is
   # the env's discounted episode cost and must use the same discount as V_C (as the original's c_gamma).
   cost_gamma: float | None = None
+  # Second-order algorithms (TRPO-L, CPO), Table 3: CG iterations, line-search steps, and the critic steps
+  # per update. The critics take `critic_iterations` full-batch Adam steps (Table 3's "80 iterations for
+  # training value net", minibatch N/A); first-order algorithms take one step per minibatch instead.
+  cg_iterations: int = 10
+  backtrack_iterations: int = 10
+  critic_iterations: int = 80
 
   # ---- traced: HParams ----
   gamma: float = 0.99
@@ -102,6 +113,13 @@ class TrainConfig:
   max_grad_norm: float = 40.0
   init_log_std: float = -0.5
   cost_threshold: float | None = None  # None: the env's default bound
+  clip_ratio: float = 0.2        # PPO / PPO-L (Table 3)
+  cg_damping: float = 0.01       # TRPO-L / CPO (Table 3)
+  backtrack_coeff: float = 0.8   # TRPO-L / CPO (Table 3)
+  # CPO's unit conversion from the per-sample cost surrogate to J_C (the env's unit, that of J_C-hat and b).
+  # None: (1 - gamma_C^T) / (1 - gamma_C) with T the env's episode length where the threshold is
+  # discounted (sum of gamma_C^t over an episode), T where it is not (safety-starter-agents' EpLen rescale).
+  cost_horizon: float | None = None
   seed: int = 0
 
   def __post_init__(self):
@@ -112,7 +130,8 @@ class TrainConfig:
       raise ValueError(f"TrainConfig.env: unknown env {self.env!r}; known: {', '.join(envs.env_names())}")
     if self.algo not in algos.ALGORITHM_NAMES:
       raise ValueError(f"TrainConfig.algo: unknown algo {self.algo!r}; known: {', '.join(algos.ALGORITHM_NAMES)}")
-    for name in ("total_samples", "num_envs", "unroll_length", "minibatch_size", "num_epochs"):
+    for name in ("total_samples", "num_envs", "unroll_length", "minibatch_size", "num_epochs", "cg_iterations",
+                 "backtrack_iterations", "critic_iterations"):
       _check(_is_int(getattr(self, name)) and getattr(self, name) > 0, name, "must be a positive int",
              getattr(self, name))
     _check(isinstance(self.hidden_sizes, tuple) and len(self.hidden_sizes) > 0
@@ -153,6 +172,14 @@ class TrainConfig:
     _check(self.cost_threshold is None or (_real(self.cost_threshold) and math.isfinite(self.cost_threshold)
                                            and self.cost_threshold >= 0.0),
            "cost_threshold", "must be None or finite and >= 0", self.cost_threshold)
+    _check(_real(self.clip_ratio) and 0.0 < self.clip_ratio < 1.0, "clip_ratio", "must be in (0, 1)",
+           self.clip_ratio)
+    _check(_real(self.cg_damping) and math.isfinite(self.cg_damping) and self.cg_damping >= 0.0, "cg_damping",
+           "must be finite and >= 0", self.cg_damping)
+    _check(_real(self.backtrack_coeff) and 0.0 < self.backtrack_coeff < 1.0, "backtrack_coeff",
+           "must be in (0, 1)", self.backtrack_coeff)
+    _check(self.cost_horizon is None or (_positive(self.cost_horizon) and math.isfinite(self.cost_horizon)),
+           "cost_horizon", "must be None or finite and > 0", self.cost_horizon)
     _check(_is_int(self.seed) and 0 <= self.seed < 2**31, "seed", "must be an int in [0, 2**31)", self.seed)
 
   @property
@@ -168,7 +195,8 @@ class TrainConfig:
     return self.batch_size // self.minibatch_size
 
   def hparams(self, env: Any = None) -> HParams:
-    """The traced fields as float32 scalars; cost_threshold=None resolves to `env`'s (or the named env's) b."""
+    """The traced fields as float32 scalars; cost_threshold=None resolves to `env`'s (or the named env's) b,
+    cost_horizon=None to the horizon of its episodes (see the field)."""
     values = {name: getattr(self, name) for name in TRACED_FIELDS}
     if values["eta"] is None:
       values["eta"] = self.delta
@@ -178,24 +206,57 @@ class TrainConfig:
       else:
         from focops_jax import envs
         values["cost_threshold"] = envs.default_cost_threshold(self.env)
+    if values["cost_horizon"] is None:
+      values["cost_horizon"] = self._default_cost_horizon(env)
     arrays = {name: jnp.asarray(value, jnp.float32) for name, value in values.items() if name != "seed"}
     return HParams(seed=jnp.asarray(values["seed"], jnp.int32), **arrays)
 
   def replace(self, **changes) -> TrainConfig:
     return dataclasses.replace(self, **changes)
 
+  def _default_cost_horizon(self, env: Any) -> float:
+    """Sum over an episode of T steps of gamma_C^t (discounted threshold) or T (undiscounted), from `env` or,
+    without one, from the named task's default config (an MJX task is not built for this)."""
+    if env is None:
+      import envs_mjx
+      from focops_jax import envs
+      env = envs_mjx.default_config(self.env) if self.env in envs_mjx.names() else envs.make_env(self.env)
+    if not hasattr(env, "episode_length"):
+      raise ValueError(f"TrainConfig.cost_horizon=None needs the env's episode_length; {type(env).__name__} has "
+                       "none: set cost_horizon")
+    length = int(env.episode_length)
+    cost_gamma = float(env.cost_discount) if self.cost_gamma is None else self.cost_gamma
+    if not env.threshold_is_discounted or cost_gamma == 1.0:
+      return float(length)
+    return (1.0 - cost_gamma**length) / (1.0 - cost_gamma)
+
 
 def is_circle_task(env: str) -> bool:
   return "circle" in env
 
 
+# Table 3's columns where they differ from the TrainConfig defaults (FOCOPS's column). Shared rows (networks,
+# discounts, batch, GAE, value lr, L2) are equal across the columns. PPO has no nu (its update ignores it).
+ALGORITHM_SETTINGS: dict[str, dict[str, Any]] = {
+    "focops": {},
+    "ppo": {},
+    "ppo_lagrangian": {"nu_max": 1.0},
+    "trpo_lagrangian": {"delta": 0.01, "nu_max": 2.0, "init_log_std": -1.0},
+    "cpo": {"delta": 0.01},
+}
+
+
 def paper_config(env: str, **overrides) -> TrainConfig:
-  """Table 3's FOCOPS settings, with G.2.2's changes on the circle tasks; `overrides` win."""
-  settings: dict[str, Any] = {}
+  """Table 3's settings of `overrides["algo"]` (default FOCOPS), with G.2.2's changes on the circle tasks;
+  `overrides` win."""
+  algo = overrides.get("algo", "focops")
+  settings: dict[str, Any] = dict(ALGORITHM_SETTINGS.get(algo, {}))  # an unknown algo fails in TrainConfig
   if is_circle_task(env):
-    # G.2.2: batch 50000 (500 envs x 100 steps), minibatch 1000, gamma = gamma_C = 0.995, lambda 1, delta 0.04.
-    settings.update(num_envs=500, unroll_length=100, minibatch_size=1000, gamma=0.995, cost_gamma=0.995,
-                    lam=1.0, delta=0.04)
+    # G.2.2, every algorithm: batch 50000 (500 envs x 100 steps), minibatch 1000 (used by the first-order
+    # ones), gamma = gamma_C = 0.995; FOCOPS only: lambda 1, delta 0.04.
+    settings.update(num_envs=500, unroll_length=100, minibatch_size=1000, gamma=0.995, cost_gamma=0.995)
+    if algo == "focops":
+      settings.update(lam=1.0, delta=0.04)
   settings.update(overrides)
   return TrainConfig(env=env, **settings)
 

@@ -6,6 +6,7 @@ from typing import Any
 
 import chex
 import jax
+import numpy as np
 import optax
 from flax import struct
 
@@ -13,7 +14,7 @@ from focops_jax.normalization import RunningStats
 
 
 class AgentState(struct.PyTreeNode):
-  """What an update rule reads and writes: the three networks, their Adam states, and nu."""
+  """What an update rule reads and writes: the three networks, their Adam states, nu, and CPO's J_C."""
 
   policy_params: chex.ArrayTree
   value_params: chex.ArrayTree
@@ -22,6 +23,11 @@ class AgentState(struct.PyTreeNode):
   value_opt_state: optax.OptState
   cost_value_opt_state: optax.OptState
   nu: jax.Array
+  # CPO's J_C carried across batches that finish no episode: the last J_C-hat plus the linear model's
+  # predicted change of each step since. Finite defaults (no NaN sentinel), so a non-finite check of the
+  # state stays meaningful; `cost_estimate_known` is False until a batch has finished an episode.
+  carried_cost_estimate: jax.Array = np.float32(0.0)
+  cost_estimate_known: jax.Array = np.bool_(False)
 
 
 class Guard(struct.PyTreeNode):
