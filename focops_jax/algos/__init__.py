@@ -1,16 +1,23 @@
 """Update rules, one module each; everything else (rollout, GAE, normalisation, networks, metrics) is shared.
 
 An algorithm module exposes `make_update(cfg, networks) -> UpdateFn` (see `focops_jax.algos.base`).
+
+  focops            FOCOPS, Algorithm 2 (first order: `first_order.minibatch_epochs`)
+  ppo               PPO's clipped objective, Eq. (27), no cost
+  ppo_lagrangian    PPO-Lagrangian, Eq. (28): Eq. (27) on A - nu A_C plus the nu step
+  trpo_lagrangian   TRPO-Lagrangian, Eqs. (29)-(33) (second order: `trust_region`, `focops_jax.second_order`)
+  cpo               CPO (Achiam et al. 2017), closed-form dual of the trust-region + linear-cost problem
 """
 
 from __future__ import annotations
 
-ALGORITHM_NAMES = ("focops",)
+import importlib
+
+ALGORITHM_NAMES = ("focops", "ppo", "ppo_lagrangian", "trpo_lagrangian", "cpo")
 
 
 def make_update(cfg, networks):
   """The update rule of `cfg.algo`, built for `networks`."""
-  if cfg.algo == "focops":
-    from focops_jax.algos import focops
-    return focops.make_update(cfg, networks)
-  raise ValueError(f"unknown algo {cfg.algo!r}; known: {', '.join(ALGORITHM_NAMES)}")
+  if cfg.algo not in ALGORITHM_NAMES:
+    raise ValueError(f"unknown algo {cfg.algo!r}; known: {', '.join(ALGORITHM_NAMES)}")
+  return importlib.import_module(f"focops_jax.algos.{cfg.algo}").make_update(cfg, networks)
