@@ -44,8 +44,9 @@ class HumanoidRobotConfig(FreeBodyRobotConfig):
   ls_iterations: int | None = 8
   healthy_z_range: tuple[float, float] = (1.0, 2.0)
   # Gym's XML lets every pair of non-adjacent body geoms collide (138 candidate contacts in MJX, which has
-  # no broad phase). False keeps only body-floor contacts (29): ~1.7x faster on CPU, but limbs then pass
-  # through each other, which changed a random-action rollout in 1 of 3 episodes. Off by default.
+  # no broad phase). False keeps only body-floor contacts (29): 1.05-1.7x faster on a shared CPU across
+  # runs, but limbs then pass through each other: 5 of 8 random-action episodes left Gym's trajectory
+  # (error > 1e-2, median step 23), none with every contact kept. Off by default.
   self_collisions: bool = True
 
   def __post_init__(self):
