@@ -20,8 +20,10 @@ setup: $(VENV)/.installed
 train: setup
 	$(VENV)/bin/focops train $(TRAIN_ARGS) $(ARGS)
 
+# Two workers, each test file on one worker (module fixtures compile once): most of the suite is XLA
+# compiles, which use one core each.
 test: setup
-	$(PY) -m pytest $(ARGS)
+	$(PY) -m pytest -n 2 --dist loadfile $(ARGS)
 
 clean:
 	rm -rf $(VENV)
