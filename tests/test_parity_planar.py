@@ -7,13 +7,14 @@ model; `test_drift_from_the_unpatched_gym_task` compares with Gym as shipped (th
 
 Tolerance: |mjx - gym| <= TOL * (1 + |gym|), TOL = 1e-3, on observations, rewards and costs. MJX runs in
 float32, Gym in float64: one step agrees to ~1e-6 (rounding of positions ~1 and velocities up to 10),
-and contacts then amplify the rounding. Largest differences measured on these episodes: hopper 1.1e-5,
-walker2d 6.1e-4, swimmer 5.3e-6 (all steps), halfcheetah 2.1e-4 over its first 5 steps but 2e-3 by
-step 10, 6e-2 by step 20 and O(10) by step 50; rewards and costs within 3e-5 (halfcheetah: first 5
-steps). A modelling error (a missing reward term, the v4 XML, another dt, reset or clipping) shows
-above 1e-2 within the first steps. Halfcheetah's contacts (feet and head, stick/slip) part the
-float32 trajectory from Gym's after 6-35 steps (median 18 over 16 other episodes), so it is compared
-over its first 5 steps, and its divergence after that is pinned (finite, bounded, same mean speed);
+and contacts then amplify the rounding. Largest normalised differences measured on these episodes:
+hopper 8.7e-6, walker2d 2.3e-4, swimmer 3.0e-6 (all steps), halfcheetah 1.7e-4 over its first 5
+steps, 3.5e-4 by step 10, 3e-2 by step 20 and ~5 by step 50; rewards and costs within 3e-5
+(halfcheetah: first 5 steps). A modelling error (a missing reward term, the v4 XML, another dt, reset
+or clipping) shows above 1e-2 within the first steps. Halfcheetah's contacts (feet and head,
+stick/slip) part the float32 trajectory from Gym's: here after 15-50 steps, on 16 other episodes
+after 6-35 (median 18). So it is compared over its first 5 steps, and its divergence after that is
+pinned (finite, bounded, same mean speed);
 MJX in float64 follows Gym over all 50 steps (`test_halfcheetah_float64_follows_gym`, slow): the
 divergence is float32 rounding, not a modelling difference.
 """

@@ -57,12 +57,12 @@ class HopperConfig(TaskConfig):
   frame_skip: int = 4
   reset_noise_scale: float = 5e-3
   # Newton solver capped at 4 iterations / 8 line-search steps (the XML: 100 / 50). A vmapped solver loop
-  # runs until its slowest env stops, and in float32 MJX seldom meets the XML's 1e-8 tolerance, so the cap
-  # sets the cost: on CPU at batch 64, 4 / 8 steps hopper in 44 ms vs 173 ms at 100 / 50 and 67 ms at
-  # 8 / 16 (walker2d 61 / 255 / 102 ms). MuJoCo's own Newton needs <= 4 iterations in >99.99% of the
-  # substeps of random-action episodes, and against Gym (XML settings) float32 MJX agrees as long with
-  # 4 / 8 as with 100 / 50 on 16 episodes per robot, but for one walker2d episode of 64 that parts 4
-  # steps early (tests/test_parity_planar.py; the report of the port has the table).
+  # runs until its slowest env stops, and float32 MJX seldom meets the XML's 1e-8 tolerance, so the cap
+  # sets the cost. CPU, batch 64, ms per step at 100/50, 8/16, 4/8: hopper 173, 67, 44; walker2d 255,
+  # 102, 61; halfcheetah 114, 36, 34; swimmer 16, 11, 10. MuJoCo's own Newton needs <= 4 iterations in
+  # >99.99% of the substeps of random-action episodes; against Gym as shipped, float32 MJX with 4 / 8
+  # stays as close as with 100 / 50 on 80 hopper, 16 halfcheetah and 16 swimmer episodes, while 1 of 16
+  # and 1 of 64 walker2d episodes part from it a few steps earlier (tests/test_parity_planar.py).
   solver_iterations: int | None = 4
   ls_iterations: int | None = 8
   forward_reward_weight: float = 1.0
