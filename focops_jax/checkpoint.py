@@ -117,8 +117,19 @@ def _to_host(tree: Any) -> tuple[dict[str, np.ndarray], list[str | None]]:
       leaf = jax.random.key_data(leaf)
     else:
       impls.append(None)
-    flat[_leaf_name(index)] = np.asarray(jax.device_get(leaf))
+    array = np.asarray(jax.device_get(leaf))
+    if array.size:  # orbax refuses zero-size arrays (e.g. MJX's empty act/contact fields); the layout rebuilds them
+      flat[_leaf_name(index)] = array
   return flat, impls
+
+
+def _saved_array(state_items: Any, index: int, entry: Mapping[str, Any]) -> np.ndarray:
+  """Leaf `index` as saved, or the empty array its layout describes (zero-size leaves are not saved)."""
+  shape = tuple(entry["shape"])
+  if int(np.prod(shape)) == 0:
+    dtype = "uint32" if entry.get("key_impl") else entry["dtype"]
+    return np.zeros(shape + ((2,) if entry.get("key_impl") else ()), dtype=dtype)
+  return np.asarray(state_items[_leaf_name(index)])
 
 
 def _describe_differences(kind: str, found: Mapping[str, Any], wanted: Mapping[str, Any]) -> list[str]:
@@ -229,7 +240,7 @@ class Checkpointer:
     treedef = jax.tree.structure(template)
     leaves = []
     for index, (entry, wanted) in enumerate(zip(saved_layout, jax.tree.leaves(template))):
-      array = np.asarray(items.state[_leaf_name(index)])
+      array = _saved_array(items.state, index, entry)
       if entry.get("key_impl"):
         leaf = jax.random.wrap_key_data(array, impl=entry["key_impl"])
       else:
@@ -244,7 +255,7 @@ class Checkpointer:
     """A checkpoint's raw contents, no template needed: {leaf path: numpy array (typed keys as key data)},
     the history and the meta."""
     items = self._read_items(self._require_step(step))
-    arrays = {entry["path"]: np.asarray(items.state[_leaf_name(index)])
+    arrays = {entry["path"]: _saved_array(items.state, index, entry)
               for index, entry in enumerate(items.meta["state_layout"])}
     return arrays, _history(items), items.meta
 
