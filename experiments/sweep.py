@@ -7,6 +7,11 @@ The grid is vmapped over its runs axis and stepped through in chunks of iteratio
 for every chunk), so progress is printed and the tidy CSV rewritten between chunks. A grid that does not
 fit the device's memory is split into equal groups of runs (padded), which reuse the same program.
 
+With several devices (all of `jax.devices()` unless `num_devices` says fewer) the runs axis of each group is
+split over a 1-D mesh by `jax.shard_map`: every run stays on one device, each device steps its own slice of
+the vmapped grid with no communication, and a group holds a multiple of the device count (padded).
+Checkpoints hold the gathered arrays, so a sweep resumes on another device count.
+
 With `checkpoint_every` > 0 the group's state and every metric so far are checkpointed (orbax) under
 `<out_dir>/checkpoints` at least every that many iterations and after each group; `resume=True` continues
 from the newest complete one and ends with exactly the files of an uninterrupted sweep. A run whose
@@ -86,21 +91,41 @@ def last_episodes_mean(values: np.ndarray, episodes: np.ndarray, count: int = 10
 
 
 def fit_runs_per_group(compile_for: Callable[[int], Any], num_runs: int, memory_limit: int | None,
-                       fraction: float = 0.8) -> tuple[int, Any]:
-  """Largest runs-per-group (halving from the whole grid) whose compiled program fits `fraction` of the
-  device memory by XLA's own memory analysis; returns it with its compiled program, so the program that
+                       fraction: float = 0.8, multiple: int = 1) -> tuple[int, Any]:
+  """Largest runs-per-group (halving from the whole grid, rounded up to a multiple of `multiple`: the
+  device count) whose compiled program fits `fraction` of one device's memory by XLA's own memory
+  analysis (per device for a sharded program); returns it with its compiled program, so the program that
   was measured is the one that runs. No known limit (CPU): the whole grid, compiled once."""
-  runs = num_runs
+  round_up = lambda n: -(-n // multiple) * multiple
+  runs = round_up(num_runs)
   while True:
     program = compile_for(runs)
     analysis = program.memory_analysis() if memory_limit is not None else None
-    if analysis is None or runs == 1:
+    if analysis is None or runs <= multiple:
       return runs, program
     needed = (analysis.argument_size_in_bytes + analysis.output_size_in_bytes + analysis.temp_size_in_bytes
               - analysis.alias_size_in_bytes)
     if needed <= fraction * memory_limit:
       return runs, program
-    runs = (runs + 1) // 2
+    runs = round_up((runs + 1) // 2)
+
+
+def runs_mesh(num_devices: int | None) -> jax.sharding.Mesh | None:
+  """A 1-D mesh named "runs" over the first `num_devices` devices (default all); None for one device."""
+  available = jax.devices()
+  count = len(available) if num_devices is None else num_devices
+  if not 1 <= count <= len(available):
+    raise ValueError(f"num_devices must be in [1, {len(available)}] (the devices JAX sees), got {num_devices}")
+  return None if count == 1 else jax.sharding.Mesh(np.array(available[:count]), ("runs",))
+
+
+def devices_for_group(mesh: jax.sharding.Mesh | None, runs_per_group: int) -> jax.sharding.Mesh | None:
+  """The largest prefix of `mesh` whose size divides `runs_per_group` (a resumed sweep keeps its groups,
+  whatever the device count now)."""
+  if mesh is None:
+    return None
+  count = max(d for d in range(1, mesh.devices.size + 1) if runs_per_group % d == 0)
+  return None if count == 1 else jax.sharding.Mesh(mesh.devices[:count], ("runs",))
 
 
 def device_memory_limit() -> int | None:
@@ -110,7 +135,7 @@ def device_memory_limit() -> int | None:
 
 def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: Sequence[int], *,
               out_dir: str | None = None, progress_every: int = 10, runs_per_group: int | None = None,
-              checkpoint_every: int = 0, resume: bool = False,
+              checkpoint_every: int = 0, resume: bool = False, num_devices: int | None = None,
               log: Callable[[str], None] = print) -> SweepResult:
   unknown = sorted(set(axes) - set(SWEEPABLE))
   if unknown:
@@ -121,6 +146,7 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
     raise ValueError("checkpoints (checkpoint_every > 0 or resume) need an out_dir")
   if resume and checkpoint_every == 0:
     raise ValueError("resume needs checkpoints to go on writing: checkpoint_every must be > 0")
+  mesh = runs_mesh(num_devices)
   points = grid.cartesian(axes, list(seeds))
   if config.eta is None and "delta" in axes and "eta" not in axes:
     points = [{**p, "eta": p["delta"]} for p in points]  # eta=None means the gate is 1[KL <= delta]
@@ -147,25 +173,56 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
     traces["count"] += 1  # Python side effect: runs once per trace, i.e. once per compile
     return jax.vmap(lambda s, h: trainer.run(s, h, num_iterations=chunk))(state, hp)
 
-  init_runs = jax.jit(jax.vmap(lambda hp: trainer.init(None, hp)))
-  run_runs = jax.jit(run_chunk, donate_argnums=0)
+  def programs(group_mesh):
+    """(init, run) for groups spread over `group_mesh` (None: one device). Sharded, each device runs the
+    vmapped program on its slice of the runs; nothing crosses devices."""
+    init = jax.vmap(lambda hp: trainer.init(None, hp))
+    if group_mesh is None:
+      return jax.jit(init), jax.jit(run_chunk, donate_argnums=0), None
+    runs = jax.sharding.PartitionSpec("runs")
+    sharding = jax.sharding.NamedSharding(group_mesh, runs)
+    # check_vma off: the program has no collectives, and its loops start from per-device constants (zeros)
+    # that the check would want cast to "varying" one by one.
+    sharded_run = jax.shard_map(run_chunk, mesh=group_mesh, in_specs=(runs, runs), out_specs=(runs, runs),
+                                check_vma=False)
+    return (jax.jit(init, in_shardings=sharding, out_shardings=sharding),
+            jax.jit(sharded_run, in_shardings=(sharding, sharding), out_shardings=(sharding, sharding),
+                    donate_argnums=0), sharding)
+
+  group_programs: dict[int, tuple] = {}
+
+  def programs_for(runs: int):
+    group_mesh = devices_for_group(mesh, runs)
+    key = 1 if group_mesh is None else group_mesh.devices.size
+    if key not in group_programs:
+      group_programs[key] = programs(group_mesh)
+    return group_programs[key]
 
   def compile_for(runs: int):
+    init_runs, run_runs, _ = programs_for(runs)
     hp = grid.stack_hparams(base, points[:1] * runs)
     state = jax.eval_shape(init_runs, hp)
     return run_runs.lower(state, hp).compile()
 
+  num_mesh_devices = 1 if mesh is None else mesh.devices.size
   t0 = time.perf_counter()
   if runs_per_group is None:
-    runs_per_group, program = fit_runs_per_group(compile_for, len(points), device_memory_limit())
+    # Whole multiples of the device count, so that every device gets the same number of runs.
+    runs_per_group, program = fit_runs_per_group(compile_for, len(points), device_memory_limit(),
+                                                 multiple=num_mesh_devices)
   else:
-    runs_per_group = max(1, min(runs_per_group, len(points)))
+    if resume_meta is None:  # a resumed sweep keeps its groups (padded to its device count then)
+      runs_per_group = max(1, min(runs_per_group, len(points)))
     program = compile_for(runs_per_group)
   compile_s = time.perf_counter() - t0
+  init_runs, _, sharding = programs_for(runs_per_group)
+  place = (lambda tree: tree) if sharding is None else (lambda tree: jax.device_put(tree, sharding))
+  group_devices = 1 if sharding is None else sharding.mesh.devices.size
   padded, num_real = grid.pad_to_multiple(points, runs_per_group)
   groups = grid.chunks(padded, runs_per_group)
   log(f"sweep {config.algo} on {config.env}: {num_real} runs ({len(groups)} group(s) of {runs_per_group}) x "
-      f"{num_iterations} iterations x {config.batch_size} samples; device {outputs.device_name()}")
+      f"{num_iterations} iterations x {config.batch_size} samples; device {outputs.device_name()}"
+      + (f" x {group_devices}" if group_devices > 1 else ""))
   cost_key = "episode_discounted_cost" if trainer.env.threshold_is_discounted else "episode_cost"
 
   all_metrics: list[dict[str, np.ndarray]] = []   # finished groups
@@ -186,9 +243,10 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
   reported: set[int] = set()
   for g in range(start_group, len(groups)):
     group = groups[g]
-    hp = grid.stack_hparams(base, group)
+    hp = place(grid.stack_hparams(base, group))
     if restored_state is not None and g == start_group:
       state, history, first = restored_state
+      state = place(state)  # gathered on the host in the checkpoint: spread it over this process's devices
       group_chunks = [history]
     else:
       state, group_chunks, first = init_runs(hp), [], 0
@@ -236,7 +294,7 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
                trainer.env.threshold_is_discounted)
     outputs.write_json(os.path.join(out_dir, "sweep.json"), outputs.run_manifest(config, {
         "axes": {k: list(v) for k, v in axes.items()}, "seeds": list(seeds), "num_runs": num_real,
-        "runs_per_group": runs_per_group, "wall_s": wall, "compile_s": compile_s,
+        "runs_per_group": runs_per_group, "num_devices": group_devices, "wall_s": wall, "compile_s": compile_s,
         "total_samples_all_runs": int(num_real * num_iterations * config.batch_size),
         "resumed_from_step": resumed_step,
         "failures": [{k: v for k, v in f.items() if k != "point"} for f in result.failures]}))

@@ -18,9 +18,11 @@ from typing import Any, Optional
 
 import tyro
 
+from focops_jax import presets
 from focops_jax.config import TrainConfig, paper_config
 
-# Every TrainConfig field except `env` becomes an optional flag; unset flags keep the task's paper preset.
+# Every TrainConfig field except `env` becomes an optional flag; unset flags keep the preset's or the config
+# file's value (focops_jax/presets.py).
 _OVERRIDABLE = [f for f in dataclasses.fields(TrainConfig) if f.name != "env"]
 
 
@@ -34,15 +36,20 @@ def _field_type(field: dataclasses.Field) -> Any:
 TrainOverrides = dataclasses.make_dataclass(
     "TrainOverrides", [(f.name, Optional[_field_type(f)], dataclasses.field(default=None)) for f in _OVERRIDABLE],
     frozen=True)
-TrainOverrides.__doc__ = "Overrides of the task's paper preset (Table 3 / G.2.2); unset = preset value."
+TrainOverrides.__doc__ = "Explicit flags: they override the --config file and the preset; unset = their value."
 
 
 @dataclasses.dataclass(frozen=True)
 class TrainArgs:
   """Train FOCOPS on an MJX task, show progress, write metrics, curves and final parameters."""
 
-  env: str = "hopper-speed"
-  """Task name (see `envs_mjx.names()`)."""
+  env: Optional[str] = None
+  """Task name (see `envs_mjx.names()`); default hopper-speed, or the --config file's env."""
+  preset: Optional[presets.PresetName] = None
+  """Settings under the config file and the flags: paper (Table 3 / G.2.2, the default) or fast (GPU batch
+  structure, a departure: docs/quickstart.md)."""
+  config: Optional[str] = None
+  """TOML file of TrainConfig fields (and `preset`); it overrides the preset, explicit flags override it."""
   out: Optional[str] = None
   """Run directory (default runs/<env>-<algo>-seed<seed>)."""
   progress_every: int = 5
@@ -54,6 +61,14 @@ class TrainArgs:
   """Continue the run in --out from its newest complete checkpoint (same settings as the run's own)."""
   plot: bool = True
   """Write curves.png (return and cost vs samples, threshold drawn)."""
+  tensorboard: bool = False
+  """Log every metric to TensorBoard event files under <out>/tb after each chunk."""
+  wandb: bool = False
+  """Log to Weights & Biases too (optional package: pip install wandb)."""
+  wandb_project: Optional[str] = None
+  """W&B project (default: W&B's own default)."""
+  wandb_name: Optional[str] = None
+  """W&B run name (default: W&B picks one)."""
   overrides: tyro.conf.OmitArgPrefixes[TrainOverrides] = dataclasses.field(default_factory=TrainOverrides)
 
 
@@ -72,8 +87,9 @@ def _fmt(x: float) -> str:
 
 
 def config_from_args(args: TrainArgs) -> TrainConfig:
-  overrides = {k: v for k, v in dataclasses.asdict(args.overrides).items() if v is not None}
-  return paper_config(args.env, **overrides)
+  """Preset < config file < explicit flags (focops_jax/presets.py)."""
+  return presets.resolve(env=args.env, preset=args.preset, config_file=args.config,
+                         flags=dataclasses.asdict(args.overrides)).config
 
 
 @dataclasses.dataclass(frozen=True)
@@ -91,11 +107,12 @@ def train_identity(config: TrainConfig) -> dict[str, Any]:
 
 def train_plan(args: TrainArgs) -> TrainPlan:
   """Validate every flag, the run folder and (with --resume) the checkpoint, before anything compiles."""
-  from focops_jax import checkpoint
+  from focops_jax import checkpoint, logging_sinks
 
   config = config_from_args(args)
   _check_count("--progress-every", args.progress_every, 1)
   _check_count("--checkpoint-every", args.checkpoint_every, 0)
+  logging_sinks.options_from(args).check()
   if args.resume and args.checkpoint_every == 0:
     raise ValueError("--resume needs checkpoints to go on writing: --checkpoint-every must be > 0")
   run_dir = args.out or os.path.join("runs", f"{config.env}-{config.algo}-seed{config.seed}")
@@ -115,7 +132,7 @@ def _last_finished(metrics: dict[str, Any], key: str) -> float:
 def train(args: TrainArgs) -> int:
   import jax
 
-  from focops_jax import checkpoint, outputs, plotting
+  from focops_jax import checkpoint, logging_sinks, outputs, plotting, provenance
   from focops_jax.train import make_train, nonfinite_quantities
 
   plan = train_plan(args)
@@ -126,6 +143,7 @@ def train(args: TrainArgs) -> int:
   threshold = float(hparams.cost_threshold)
   outputs.write_json(os.path.join(run_dir, "config.json"), outputs.run_manifest(
       config, {"cost_threshold": threshold, "threshold_is_discounted": bool(env.threshold_is_discounted)}))
+  provenance.record_run(run_dir, config, "train", args)
   checkpoints = checkpoint.Checkpointer(plan.checkpoint_dir) if args.checkpoint_every > 0 else None
   total = config.num_iterations
   cost_key = "episode_discounted_cost" if env.threshold_is_discounted else "episode_cost"
@@ -148,6 +166,8 @@ def train(args: TrainArgs) -> int:
         f"({config.num_envs} envs x {config.unroll_length} steps), device {outputs.device_name()}, "
         f"b = {threshold:g} -> {run_dir}", flush=True)
   last_t, last_samples, last_saved = None, done * config.batch_size, done
+  sinks = logging_sinks.open_sinks(run_dir, logging_sinks.options_from(args), dataclasses.asdict(config),
+                                   history=outputs.concat_metrics(chunks) if chunks else None)
   print(f"{'iter':>6} {'samples':>10} {'return':>10} {'cost':>9} {'nu':>7} {'kl':>8} {'epochs':>6} {'samples/s':>10}",
         flush=True)
   for start in range(done, total, chunk):
@@ -166,6 +186,8 @@ def train(args: TrainArgs) -> int:
     mask = int(metrics["nonfinite"][-1])
     if mask:
       failed_at = int(jax.device_get(state.guard.failed_iteration))
+      sinks.write(metrics, upto=failed_at - start)
+      sinks.close(EXIT_NONFINITE)
       return _report_nonfinite(run_dir, checkpoints, all_metrics, failed_at, nonfinite_quantities(mask),
                                last_saved if checkpoints and last_saved > 0 else None)
     print(f"{done:>6} {samples:>10,} {_fmt(_last_finished(metrics, 'episode_return')):>10} "
@@ -173,6 +195,7 @@ def train(args: TrainArgs) -> int:
           f"{float(metrics['kl'][-1]):>8.4f} {float(metrics['epochs'][-1]):>6.1f} {_fmt(rate):>10}{compile_note}",
           flush=True)
     outputs.write_metrics(run_dir, all_metrics)
+    sinks.write(metrics, rate)
     if checkpoints is not None and checkpoint.checkpoint_due(done, last_saved, chunk, args.checkpoint_every, total):
       checkpoints.save(done, state, all_metrics, {"kind": "train", "identity": train_identity(config),
                                                   "iteration": done})
@@ -191,6 +214,7 @@ def train(args: TrainArgs) -> int:
       "resumed_from_iteration": None if plan.resume_meta is None else int(plan.resume_meta["iteration"])})
   if checkpoints is not None:
     checkpoints.close()
+  sinks.close()
   stale_failure = os.path.join(run_dir, "failure.json")
   if os.path.exists(stale_failure):  # from an earlier attempt that this one got past: kept, renamed
     os.replace(stale_failure, os.path.join(run_dir, "failure-superseded.json"))
@@ -237,9 +261,14 @@ def _warn_if_versions_differ(meta: dict[str, Any]) -> None:
 class SweepArgs:
   """A grid of runs (Cartesian product of the lists x seeds), vmapped: one compile for the whole grid."""
 
-  env: str = "hopper-speed"
-  """Task name."""
-  algo: str = "focops"
+  env: Optional[str] = None
+  """Task name (default hopper-speed, or the --config file's env)."""
+  algo: Optional[str] = None
+  """Algorithm (default focops, or the --config file's algo)."""
+  preset: Optional[presets.PresetName] = None
+  """Base settings under the config file and the flags: paper (the default) or fast (docs/quickstart.md)."""
+  config: Optional[str] = None
+  """TOML file of TrainConfig fields (and `preset`) for the grid's base config; flags override it."""
   lam: Optional[str] = None
   """Temperature values, e.g. 0.1,0.5,1,1.5 (each > 0)."""
   nu_max: Optional[str] = None
@@ -252,13 +281,15 @@ class SweepArgs:
   """Any other traced hyperparameter, as NAME=v1,v2 (e.g. eta=0.01,0.02)."""
   seeds: str = "1"
   """A count (10 = seeds 0..9) or a list (0,3,7)."""
-  samples: str = "1e6"
-  """Samples per run."""
+  samples: Optional[str] = None
+  """Samples per run (default 1e6, or the --config file's total_samples)."""
   num_envs: Optional[int] = None
   unroll_length: Optional[int] = None
   minibatch_size: Optional[int] = None
   runs_per_group: Optional[int] = None
   """Runs vmapped at once (default: as many as the device memory holds)."""
+  num_devices: Optional[int] = None
+  """Devices the runs are spread over (default: every device JAX sees; each run stays on one device)."""
   progress_every: int = 10
   """Iterations per compiled chunk (progress and CSV after each)."""
   checkpoint_every: int = 50
@@ -268,6 +299,8 @@ class SweepArgs:
   """Continue the sweep in --out from its newest complete checkpoint (same grid and settings)."""
   out: Optional[str] = None
   """Output folder (default runs/sweep-<env>-<algo>)."""
+  tensorboard: bool = False
+  """At the end, write each run's curves as a TensorBoard run under <out>/tb/run-<i>-<point>."""
 
 
 def sweep_plan(args: SweepArgs) -> tuple[TrainConfig, dict[str, tuple[float, ...]], tuple[int, ...]]:
@@ -290,15 +323,17 @@ def sweep_plan(args: SweepArgs) -> tuple[TrainConfig, dict[str, tuple[float, ...
       raise ValueError(f"--axis: {name} is given twice")
     axes[name] = grid.parse_number_list(f"--axis {name}", values, allow_inf=True)
   seeds = grid.parse_seeds("--seeds", args.seeds)
-  try:
-    samples = float(args.samples)
-  except ValueError:
-    raise ValueError(f"--samples: expected a number like 1e6, got {args.samples!r}") from None
-  if not (math.isfinite(samples) and samples > 0 and samples.is_integer()):
-    raise ValueError(f"--samples: expected a positive whole number, got {args.samples!r}")
-  overrides = {k: getattr(args, k) for k in ("num_envs", "unroll_length", "minibatch_size")
-               if getattr(args, k) is not None}
-  config = paper_config(args.env, algo=args.algo, total_samples=int(samples), **overrides)
+  samples = None
+  if args.samples is not None:
+    try:
+      samples = float(args.samples)
+    except ValueError:
+      raise ValueError(f"--samples: expected a number like 1e6, got {args.samples!r}") from None
+    if not (math.isfinite(samples) and samples > 0 and samples.is_integer()):
+      raise ValueError(f"--samples: expected a positive whole number, got {args.samples!r}")
+  flags = {k: getattr(args, k) for k in ("algo", "num_envs", "unroll_length", "minibatch_size")}
+  flags["total_samples"] = None if samples is None else int(samples)
+  config = presets.resolve(env=args.env, preset=args.preset, config_file=args.config, flags=flags).config
   for name, values in axes.items():  # each grid point must itself be a valid config
     for value in values:
       config.replace(**{name: value})
@@ -316,9 +351,16 @@ def sweep_out_dir(args: SweepArgs, config: TrainConfig) -> str:
 def validate_sweep(args: SweepArgs) -> None:
   """The flags (`sweep_plan`), the output folder and (with --resume) the checkpoint, before any compile."""
   from experiments.sweep import sweep_identity
-  from focops_jax import checkpoint
+  from focops_jax import checkpoint, logging_sinks
 
   config, axes, seeds = sweep_plan(args)
+  logging_sinks.options_from(args).check()
+  if args.num_devices is not None:
+    import jax
+
+    if not 1 <= args.num_devices <= len(jax.devices()):
+      raise ValueError(f"--num-devices: expected 1..{len(jax.devices())} (the devices JAX sees), "
+                       f"got {args.num_devices}")
   if args.resume and args.checkpoint_every == 0:
     raise ValueError("--resume needs checkpoints to go on writing: --checkpoint-every must be > 0")
   out = checkpoint.ensure_writable_dir(sweep_out_dir(args, config), "--out")
@@ -330,14 +372,19 @@ def validate_sweep(args: SweepArgs) -> None:
 
 
 def sweep(args: SweepArgs) -> int:
-  from experiments.sweep import run_sweep
+  from experiments.sweep import point_label, run_sweep
+  from focops_jax import logging_sinks, provenance
 
   validate_sweep(args)
   config, axes, seeds = sweep_plan(args)
   out = sweep_out_dir(args, config)
+  provenance.record_run(out, config, "sweep", args)
   result = run_sweep(config, axes, seeds, out_dir=out, progress_every=args.progress_every,
                      runs_per_group=args.runs_per_group, checkpoint_every=args.checkpoint_every,
-                     resume=args.resume, log=lambda line: print(line, flush=True))
+                     resume=args.resume, num_devices=args.num_devices,
+                     log=lambda line: print(line, flush=True))
+  if args.tensorboard:
+    logging_sinks.write_sweep_tensorboard(out, result.points, result.metrics, point_label)
   print(f"done: {len(result.points)} runs in {result.wall_s:.1f} s (compile {result.compile_s:.1f} s) -> "
         f"{out}/results.csv, summary.csv", flush=True)
   if result.failures:
@@ -352,7 +399,11 @@ def sweep(args: SweepArgs) -> int:
   return 0
 
 
-COMMANDS = {"train": (TrainArgs, train, train_plan), "sweep": (SweepArgs, sweep, validate_sweep)}
+from focops_jax import policy_cli  # noqa: E402  (focops eval, focops export)
+
+COMMANDS = {"train": (TrainArgs, train, train_plan), "sweep": (SweepArgs, sweep, validate_sweep),
+            "eval": (policy_cli.EvalArgs, policy_cli.evaluate_command, policy_cli.eval_plan),
+            "export": (policy_cli.ExportArgs, policy_cli.export_command, policy_cli.export_plan)}
 
 
 def main(argv: list[str] | None = None) -> int:
