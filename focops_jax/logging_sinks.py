@@ -104,14 +104,22 @@ class WandbSink:
     import wandb  # optional: only with --wandb (LoggingOptions.check said whether it is installed)
 
     id_path = os.path.join(run_dir, WANDB_ID_FILE)
-    run_id = open(id_path).read().strip() if os.path.exists(id_path) else wandb.util.generate_id()
+    run_id = None
+    if os.path.exists(id_path):
+      with open(id_path) as f:
+        run_id = f.read().strip()
+    run_id = run_id or wandb.util.generate_id()
     self.run = wandb.init(project=project, name=name, id=run_id, resume="allow", dir=run_dir, config=dict(config))
+    # A resumed W&B run already holds the steps below its step counter, and W&B refuses steps that go
+    # back; the re-logged history below it is skipped.
+    self.first_new_step = int(getattr(self.run, "step", 0) or 0)
     if not os.path.exists(id_path):
       from focops_jax.outputs import write_atomic
       write_atomic(id_path, run_id + "\n")
 
   def write(self, step: int, values: Mapping[str, float]) -> None:
-    self.run.log(dict(values), step=step)
+    if step >= self.first_new_step:
+      self.run.log(dict(values), step=step)
 
   def flush(self) -> None:
     pass  # wandb sends in the background

@@ -34,9 +34,11 @@ class FakeWandb:
     self.module.init = self._init
 
   def _init(self, **kwargs):
+    resumed = any(init["id"] == kwargs["id"] for init in self.inits)
     self.inits.append(kwargs)
     return types.SimpleNamespace(log=lambda values, step: self.logged.append((step, dict(values))),
-                                 finish=lambda exit_code: self.finished.append(exit_code))
+                                 finish=lambda exit_code: self.finished.append(exit_code),
+                                 step=max(s for s, _ in self.logged) + 1 if resumed else 0)  # W&B's step counter
 
 
 @pytest.fixture(scope="module")
@@ -112,6 +114,7 @@ def test_wandb_gets_the_same_scalars_and_a_resume_continues_the_same_run(logged_
   assert first["config"]["env"] == "probe-speed" and first["dir"] == str(logged_run.out)
   assert (logged_run.out / logging_sinks.WANDB_ID_FILE).read_text().strip() == "fake-run-id"
   assert fake.inits[1]["id"] == "fake-run-id" and fake.finished == [0, 0]
+  assert fake.logged == logged_run.first_logged  # the resume re-logged nothing W&B already had
   by_step = {}
   for step, values in logged_run.first_logged:
     by_step.setdefault(step, {}).update(values)
