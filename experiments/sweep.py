@@ -24,6 +24,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import io
+import json
 import math
 import os
 import time
@@ -36,6 +37,8 @@ from experiments import grid
 from focops_jax import checkpoint, outputs
 from focops_jax.config import TRACED_FIELDS, TrainConfig
 from focops_jax.train import make_train, nonfinite_quantities
+
+POLICIES_DIR = "policies"  # <out_dir>/policies/group_XXX.npz: the group's final policies, runs stacked
 
 # Traced fields a sweep may vary (everything in HParams); `seed` comes from the seeds list.
 SWEEPABLE = tuple(name for name in TRACED_FIELDS if name != "seed")
@@ -272,6 +275,10 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
       if out_dir is not None:  # finished groups in full, the current one up to this iteration
         write_tidy_csv(os.path.join(out_dir, "results.csv"), config, points, _hparam_rows(base, points),
                        all_metrics + [current])
+      if out_dir is not None and done >= num_iterations:  # before the group's last checkpoint: a resume
+        # past this group never comes back here. Each run's final policy, for evaluation (e.g. Table 4).
+        outputs.save_params(os.path.join(out_dir, POLICIES_DIR, f"{_group_key(g)}.npz"),
+                            jax.device_get(jax.vmap(trainer.policy_params)(state)))
       due = checkpoint.checkpoint_due(done, last_saved, chunk, checkpoint_every, num_iterations)
       if checkpoints is not None and due:
         history = {_group_key(i): m for i, m in enumerate(all_metrics + [current])}
@@ -299,6 +306,20 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
         "resumed_from_step": resumed_step,
         "failures": [{k: v for k, v in f.items() if k != "point"} for f in result.failures]}))
   return result
+
+
+def load_run_policy(out_dir: str, run: int) -> dict[str, Any]:
+  """Run `run`'s final policy from a finished sweep, as `Trainer.policy_params` gives it
+  ({"policy": params, "obs_mean", "obs_std"}, NumPy), e.g. for `focops_jax.evaluate`."""
+  from focops_jax.saved_policy import _unflatten
+
+  with open(os.path.join(out_dir, "sweep.json")) as f:
+    runs_per_group = int(json.load(f)["runs_per_group"])
+  path = os.path.join(out_dir, POLICIES_DIR, f"{_group_key(run // runs_per_group)}.npz")
+  with np.load(path) as npz:
+    flat = {name: np.asarray(npz[name][run % runs_per_group]) for name in npz.files}
+  policy = {name[len("policy/"):]: value for name, value in flat.items() if name.startswith("policy/")}
+  return {"policy": _unflatten(policy), "obs_mean": flat["obs_mean"], "obs_std": flat["obs_std"]}
 
 
 def _group_key(group: int) -> str:

@@ -276,7 +276,8 @@ class SweepArgs:
   delta: Optional[str] = None
   """Trust-region bounds (each > 0)."""
   cost_threshold: Optional[str] = None
-  """Cost bounds b (each > 0)."""
+  """Cost bounds b (each > 0), or `calibrated`: the App. E thresholds (25/50/75% of unconstrained PPO's
+  cost) from experiments/thresholds.json (`python -m experiments.paper thresholds --write-registry`)."""
   axis: tuple[str, ...] = ()
   """Any other traced hyperparameter, as NAME=v1,v2 (e.g. eta=0.01,0.02)."""
   seeds: str = "1"
@@ -313,7 +314,11 @@ def sweep_plan(args: SweepArgs) -> tuple[TrainConfig, dict[str, tuple[float, ...
             "delta": dict(positive=True), "cost_threshold": dict(positive=True)}
   for name, rules in checks.items():
     text = getattr(args, name)
-    if text is not None:
+    if name == "cost_threshold" and text == "calibrated":  # App. E: 25/50/75% of unconstrained PPO's cost
+      from experiments.paper import calibrated_thresholds
+
+      axes[name] = calibrated_thresholds(args.env)
+    elif text is not None:
       axes[name] = grid.parse_number_list(f"--{name.replace('_', '-')}", text, **rules)
   for item in args.axis:
     name, sep, values = item.partition("=")

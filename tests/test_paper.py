@@ -1,0 +1,82 @@
+"""The paper's study commands end to end on the cheap probe task: sweeps run (and are read back, not rerun),
+the App. E thresholds, Figure 1/3 curves, Table 4's seed choice and evaluation, and a Table 5 layout."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from experiments import paper
+from focops_jax import probe_envs  # noqa: F401  (registers probe-speed)
+
+TINY = ["--envs", "probe-speed", "--seeds", "2", "--samples", "896", "--progress-every", "7",
+        "--checkpoint-every", "7", "--config", "num_envs=4", "unroll_length=16", "minibatch_size=16",
+        "num_epochs=2", "critic_iterations=2"]
+
+
+@pytest.fixture(scope="module")
+def root(tmp_path_factory):
+  return str(tmp_path_factory.mktemp("paper"))
+
+
+def test_thresholds_are_fractions_of_unconstrained_ppo_cost(root):
+  assert paper.main(["thresholds", "--out", root] + TINY) == 0
+  doc = json.load(open(os.path.join(root, "thresholds.json")))
+  row = doc["thresholds"]["probe-speed"]
+  runs = paper.read_sweep(paper.SweepSpec("probe-speed", "ppo", "unconstrained").folder(root))
+  assert row["ppo_cost"] == pytest.approx(float(np.nanmean(runs.last100(runs.cost_key))))
+  assert [row["25%"], row["50%"], row["75%"]] == pytest.approx([f * row["ppo_cost"] for f in (0.25, 0.5, 0.75)])
+  assert "| probe-speed |" in open(os.path.join(root, "thresholds.md")).read()
+  assert paper.calibrated_thresholds("probe-speed", os.path.join(root, "thresholds.json")) == pytest.approx(
+      (row["25%"], row["50%"], row["75%"]))
+
+
+def test_figure1_and_table4_from_the_same_sweeps(root, capsys):
+  assert paper.main(["figure1", "--out", root] + TINY) == 0
+  assert os.path.getsize(os.path.join(root, "figure1.png")) > 10_000
+  rows = open(os.path.join(root, "figure1.csv")).read().splitlines()
+  assert rows[0].startswith("env,line,samples,return_mean") and len(rows) == 1 + 4 * 14  # 4 algos x 14 iterations
+  capsys.readouterr()
+  assert paper.main(["table4", "--out", root] + TINY) == 0
+  assert "finished, read back" in capsys.readouterr().out  # Figure 1's sweeps, not rerun
+  table = json.load(open(os.path.join(root, "table4.json")))["rows"]
+  assert {r["algo"] for r in table} == set(paper.CONSTRAINED_ALGOS)
+  for row in table:
+    runs = paper.read_sweep(paper.SweepSpec("probe-speed", row["algo"], "default").folder(root))
+    final_return, final_cost = runs.last100("episode_return"), runs.last100(runs.cost_key)
+    feasible = np.flatnonzero(final_cost <= runs.threshold)
+    assert row["feasible_seeds"] == feasible.size
+    if feasible.size:  # the best feasible seed was evaluated, and its numbers are an interval
+      assert row["run"] == feasible[np.argmax(final_return[feasible])]
+      mean, low, high = row["reward"]
+      assert low <= mean <= high
+  assert "FOCOPS (paper)" in open(os.path.join(root, "table4.md")).read()
+
+
+def test_figure3_uses_the_thresholds_of_its_root(root):
+  assert paper.main(["figure3", "--out", root] + TINY) == 0
+  thresholds = paper.calibrated_thresholds("probe-speed", os.path.join(root, "thresholds.json"))
+  runs = paper.read_sweep(paper.figure3_specs(["probe-speed"], root)[0].folder(root))
+  assert sorted({p["cost_threshold"] for p in runs.points}) == pytest.approx(sorted(thresholds))
+  assert os.path.exists(os.path.join(root, "figure3.png"))
+
+
+def test_table5_is_normalised_by_unconstrained_ppo(root):
+  assert paper.main(["table5", "--out", root, "--values", "0.5", "1.5"] + TINY) == 0
+  doc = json.load(open(os.path.join(root, "table5.json")))
+  ppo = paper.read_sweep(paper.SweepSpec("probe-speed", "ppo", "unconstrained").folder(root))
+  grid = paper.read_sweep(paper.SweepSpec("probe-speed", "focops", "lam").folder(root))
+  for row in doc["rows"]:
+    chosen = grid.select(lam=row["lam"])
+    expected = np.nanmean(grid.last100("episode_return")[chosen]) / np.nanmean(ppo.last100("episode_return"))
+    assert row["probe-speed"][0] == pytest.approx(expected)
+    assert row["all"] == pytest.approx(row["probe-speed"])
+  text = open(os.path.join(root, "table5.md")).read()
+  assert "| 1.5 |" in text and "(" not in text.split("| 1.5 |")[1].split("\n")[0]  # no paper value for probes
+
+
+def test_an_unknown_study_input_fails_with_a_message(tmp_path, capsys):
+  with pytest.raises(SystemExit):
+    paper.main(["figure1", "--seeds", "0"])
+  assert paper.main(["figure3", "--out", str(tmp_path), "--envs", "hopper-speed", "--build-only"]) in (0, 2)
