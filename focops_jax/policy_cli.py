@@ -1,0 +1,257 @@
+"""`focops eval` and `focops export`: what to do with a trained policy (registered in cli.COMMANDS).
+
+    focops eval runs/hopper --episodes 10 --seeds 10                  # MJX, deterministic + stochastic
+    focops eval runs/hopper --backend gymnasium                       # + Gymnasium's MuJoCo, side by side
+    focops eval runs/hopper/checkpoints/50 --video episode.mp4        # + a video and a per-step cost plot
+    focops export runs/hopper policy.npz                              # arrays for focops_jax/numpy_policy.py
+
+Every input is checked before anything compiles (exit code 2 with a message naming the flag or path);
+see docs/evaluation.md for what the numbers are and how to read them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import sys
+import time
+from typing import Any, Literal, Optional
+
+import tyro
+
+EXIT_BAD_INPUT = 2  # as cli.EXIT_BAD_INPUT (not imported: cli imports this module)
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalArgs:
+  """Evaluate a trained policy: whole episodes on its task, mean (deterministic) and sampled (stochastic)
+  actions, per-episode return and cost, bootstrap intervals, the constraint; JSON + a table."""
+
+  run: tyro.conf.Positional[str]
+  """A run folder written by `focops train` (its params.npz, else its newest checkpoint), a params .npz,
+  its checkpoints/ folder (newest) or one checkpoint folder checkpoints/<iteration>."""
+  episodes: int = 10
+  """Episodes per seed and mode."""
+  seeds: str = "10"
+  """Evaluation seeds: a count (10 = seeds 0..9) or a list (0,3,7); episode e of seed s starts from
+  fold_in(PRNGKey(s), e)."""
+  backend: Literal["mjx", "gymnasium"] = "mjx"
+  """mjx: the MJX task only; gymnasium: also Gymnasium's MuJoCo (CPU, float64) version, side by side."""
+  gym_physics: Literal["matched", "shipped"] = "matched"
+  """With --backend gymnasium: matched = our solver settings copied into Gymnasium's model; shipped = as is."""
+  env: Optional[str] = None
+  """The task the policy must have been trained on (a check; default: the run's own)."""
+  out: Optional[str] = None
+  """Results JSON (default <run folder>/eval.json)."""
+  video: Optional[str] = None
+  """Render the first deterministic episode (seed 0's episode 0 by default) to this .mp4 or .gif, and its
+  per-step cost to <video stem>-cost.png."""
+  video_width: int = 640
+  video_height: int = 480
+  num_bootstrap: int = 1000
+  """Bootstrap resamples for the 95% intervals."""
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalPlan:
+  args: EvalArgs
+  saved: Any          # saved_policy.SavedPolicy
+  trainer: Any        # train.Trainer: the env and networks exactly as training built them
+  seeds: tuple[int, ...]
+  out: str
+  threshold: float
+  video: Any = None   # video.VideoSettings when --video
+
+
+def _check_count(flag: str, value: Any, minimum: int) -> None:
+  if not (isinstance(value, int) and not isinstance(value, bool) and value >= minimum):
+    raise ValueError(f"{flag}: expected an integer >= {minimum}, got {value!r}")
+
+
+def _writable_file(path: str, flag: str, suffixes: tuple[str, ...]) -> str:
+  from focops_jax import checkpoint
+
+  if not path.lower().endswith(suffixes):
+    raise ValueError(f"{flag}: expected a path ending in {' or '.join(suffixes)}, got {path!r}")
+  path = os.path.abspath(path)
+  if os.path.isdir(path):
+    raise ValueError(f"{flag}: {path} is a folder")
+  checkpoint.ensure_writable_dir(os.path.dirname(path), flag)
+  return path
+
+
+def _prefer_headless_gl() -> None:
+  # MuJoCo picks its GL backend on import; a video needs a headless one unless the user chose otherwise.
+  if "mujoco" not in sys.modules:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+def eval_plan(args: EvalArgs) -> EvalPlan:
+  """Every flag, the run and (as asked) Gymnasium and OpenGL, checked before anything compiles."""
+  if args.video:
+    _prefer_headless_gl()
+  from experiments import grid
+  from focops_jax import gym_backend, saved_policy
+  from focops_jax.train import make_train
+
+  _check_count("--episodes", args.episodes, 1)
+  _check_count("--num-bootstrap", args.num_bootstrap, 2)
+  seeds = grid.parse_seeds("--seeds", args.seeds)
+  saved = saved_policy.load_saved_policy(args.run, "RUN")
+  if args.env is not None and args.env != saved.config.env:
+    raise ValueError(f"--env {args.env}: {saved.describe()} holds a policy trained on {saved.config.env!r}")
+  trainer = make_train(saved.config)
+  saved_policy.check_fits(saved, trainer.networks)
+  task = trainer.env.env
+  if args.backend == "gymnasium":
+    gym_backend.make_gym_env(saved.config.env, task, args.gym_physics).close()
+  settings = None
+  if args.video:
+    from focops_jax import video
+
+    _writable_file(args.video, "--video", video.VIDEO_SUFFIXES)
+    video.check_video_path(args.video)
+    settings = video.VideoSettings(width=args.video_width, height=args.video_height)
+    if getattr(task, "mj_model", None) is None:
+      raise ValueError(f"--video: {saved.config.env} is not a MuJoCo task; there is nothing to render")
+    try:
+      video.FrameRenderer(task.mj_model, video.VideoSettings(width=16, height=16)).close()  # GL works here?
+    except video.RenderError as error:
+      raise ValueError(f"--video: {error}") from None
+  out = _writable_file(args.out or os.path.join(saved.run_dir, "eval.json"), "--out", (".json",))
+  threshold = float(trainer.hparams().cost_threshold)
+  return EvalPlan(args=args, saved=saved, trainer=trainer, seeds=seeds, out=out, threshold=threshold, video=settings)
+
+
+def _interval(stat: dict[str, float]) -> str:
+  fmt = lambda x: "n/a" if not math.isfinite(x) else f"{x:,.1f}" if abs(x) >= 100 else f"{x:.2f}"
+  return f"{fmt(stat['mean'])} [{fmt(stat['ci_low'])}, {fmt(stat['ci_high'])}]"
+
+
+def results_table(results: dict[str, dict[str, Any]]) -> str:
+  """One row per backend x mode: return, discounted and undiscounted cost, length (means [95% CI]), and
+  whether the mean cost in b's unit keeps the bound."""
+  header = (f"{'backend':<11}{'mode':<15}{'return':<28}{'discounted cost':<26}{'cost':<26}{'length':<24}"
+            f"{'mean <= b':<11}{'episodes <= b':<13}")
+  lines = [header]
+  for backend, modes in results.items():
+    for mode, result in modes.items():
+      s = result["summary"]
+      constraint = s["constraint"]
+      lines.append(f"{backend:<11}{mode:<15}{_interval(s['return']):<28}{_interval(s['discounted_cost']):<26}"
+                   f"{_interval(s['cost']):<26}{_interval(s['length']):<24}"
+                   f"{'yes' if constraint['satisfied'] else 'NO':<11}"
+                   f"{constraint['fraction_of_episodes_satisfied']:.0%}")
+  return "\n".join(lines)
+
+
+def _overlay(trace: dict[str, Any], threshold: float, discounted: bool, gamma: float, mode: str):
+  import numpy as np
+
+  alive = np.asarray(trace["alive"], bool)
+  running_return = np.cumsum(np.where(alive, trace["reward"], 0.0))
+  weights = gamma ** np.arange(alive.size) if discounted else np.ones(alive.size)
+  running_cost = np.cumsum(np.where(alive, weights * trace["cost"], 0.0))
+  unit = "disc. cost" if discounted else "cost"
+
+  def text(t: int) -> tuple[str, str]:
+    return (f"return\n{unit}\nstep", f"{running_return[t]:.1f}\n{running_cost[t]:.2f} (b {threshold:g})\n"
+            f"{t + 1} ({mode})")
+
+  return text
+
+
+def evaluate_command(args: EvalArgs) -> int:
+  from focops_jax import evaluate, export, gym_backend, outputs
+
+  plan = eval_plan(args)
+  saved, trainer, config = plan.saved, plan.trainer, plan.saved.config
+  env = trainer.env
+  discounted = bool(env.threshold_is_discounted)
+  unit = f"discounted episode cost (gamma {env.cost_discount:g})" if discounted else "undiscounted episode cost"
+  print(f"{config.algo} on {config.env} from {saved.describe()}: {len(plan.seeds)} seeds x {args.episodes} "
+        f"episodes per mode, b = {plan.threshold:g} on the {unit}", flush=True)
+  t0 = time.perf_counter()
+  runner = evaluate.make_episode_runner(env, trainer.networks, config.obs_clip)
+  mjx = evaluate.evaluate(runner, saved.arrays, plan.seeds, args.episodes)
+  timings = {"mjx_s": time.perf_counter() - t0}
+
+  def section(episodes: dict[str, Any]) -> dict[str, Any]:
+    return {"summary": evaluate.summarize(episodes, plan.threshold, discounted, args.num_bootstrap),
+            "episodes": evaluate.episode_table(episodes, plan.seeds, args.episodes, plan.threshold, discounted)}
+
+  results = {"mjx": {mode: section(mjx.episodes[mode]) for mode in evaluate.MODES}}
+  doc: dict[str, Any] = {}
+  if args.backend == "gymnasium":
+    t1 = time.perf_counter()
+    policy = export.numpy_policy_from_saved(saved)
+    gym_env = gym_backend.make_gym_env(config.env, env.env, args.gym_physics)
+    try:
+      results["gymnasium"] = {mode: section(gym_backend.run_gym_episodes(
+          env.env, gym_env, policy, plan.seeds, args.episodes, stochastic=(mode == "stochastic"),
+          episode_length=runner.episode_length, cost_discount=runner.cost_discount)) for mode in evaluate.MODES}
+    finally:
+      gym_env.close()
+    timings["gymnasium_s"] = time.perf_counter() - t1
+    doc["gymnasium"] = {"id": gym_backend.gym_id(config.env), "physics": args.gym_physics}
+  if plan.video is not None:
+    from focops_jax import video
+
+    trace, task = mjx.trace, env.env
+    overlay = _overlay(trace, plan.threshold, discounted, runner.cost_discount, "deterministic")
+    try:
+      doc["video"] = video.write_episode_video(os.path.abspath(args.video), task.mj_model, trace, float(task.dt),
+                                               plan.video, overlay)
+    except video.RenderError as error:
+      print(f"focops eval: error: --video: {error}", file=sys.stderr)
+      return EXIT_BAD_INPUT
+    doc["video"]["episode"] = {"mode": "deterministic", "seed": plan.seeds[0], "episode": 0}
+    doc["cost_plot"] = video.cost_plot_path(os.path.abspath(args.video))
+    video.plot_episode_cost(doc["cost_plot"], trace, threshold=plan.threshold, threshold_is_discounted=discounted,
+                            cost_discount=runner.cost_discount, episode_length=runner.episode_length,
+                            title=f"{config.algo} on {config.env}: seed {plan.seeds[0]}, episode 0, mean action")
+  outputs.write_json(plan.out, {
+      "env": config.env, "algo": config.algo, "source": saved.source, "source_kind": saved.kind,
+      "checkpoint_iteration": saved.step, "threshold": plan.threshold, "threshold_is_discounted": discounted,
+      "cost_discount": runner.cost_discount, "episode_length": runner.episode_length, "seeds": list(plan.seeds),
+      "episodes_per_seed": args.episodes, "num_bootstrap": args.num_bootstrap, "interval": "normal 95% bootstrap",
+      **doc, "results": results, "timings": timings, "device": outputs.device_name(),
+      "versions": outputs.versions(), "commit": outputs.git_commit()})
+  print(results_table(results), flush=True)
+  extras = "".join(f", {doc[k] if k == 'cost_plot' else doc[k]['path']}" for k in ("video", "cost_plot") if k in doc)
+  print(f"done in {time.perf_counter() - t0:.1f} s: {plan.out}{extras}", flush=True)
+  return 0
+
+
+@dataclasses.dataclass(frozen=True)
+class ExportArgs:
+  """Write a trained policy's weights and observation normaliser as plain arrays (.npz) for
+  focops_jax/numpy_policy.py, which acts with NumPy alone."""
+
+  run: tyro.conf.Positional[str]
+  """A run folder, its params.npz, its checkpoints/ folder or one checkpoint folder (as for `focops eval`)."""
+  out: tyro.conf.Positional[str]
+  """The .npz to write."""
+
+
+def export_plan(args: ExportArgs) -> tuple[Any, str]:
+  """The output path and the saved policy, checked against the networks its config builds."""
+  from focops_jax import saved_policy
+  from focops_jax.train import make_train
+
+  out = _writable_file(args.out, "OUT", (".npz",))
+  saved = saved_policy.load_saved_policy(args.run, "RUN")
+  saved_policy.check_fits(saved, make_train(saved.config).networks)
+  return saved, out
+
+
+def export_command(args: ExportArgs) -> int:
+  from focops_jax import export
+
+  saved, out = export_plan(args)
+  policy = export.numpy_policy_from_saved(saved)
+  export.write_policy(out, policy, env=saved.config.env, algo=saved.config.algo, source=saved.describe())
+  print(f"{saved.config.algo} policy for {saved.config.env} from {saved.describe()}: obs {policy.observation_size}, "
+        f"actions {policy.action_size}, hidden {[k.shape[1] for k, _ in policy.hidden]} -> {out}", flush=True)
+  return 0

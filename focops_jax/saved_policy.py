@@ -1,0 +1,209 @@
+"""A trained policy read back from what `focops train` wrote: a run folder, its params.npz, or a checkpoint.
+
+    saved = load_saved_policy("runs/hopper")          # config.json + params.npz (a finished run)
+    saved = load_saved_policy("runs/hopper/checkpoints")      # its newest checkpoint (a run still going)
+    saved = load_saved_policy("runs/hopper/checkpoints/50")   # that checkpoint
+    saved.config, saved.arrays   # TrainConfig; {"policy": flax params, "obs_mean", "obs_std"} as NumPy
+
+`arrays` is exactly `Trainer.policy_params(state)`, so acting with it is what training does:
+mean = policy.apply(arrays["policy"], clip((obs - obs_mean) / obs_std, -obs_clip, obs_clip))[0].
+Every failure (missing or unreadable files, another kind of checkpoint, parameters that do not fit the
+config's env and networks) is a ValueError whose message names the path, for the CLI's exit code 2.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from typing import Any
+
+import numpy as np
+
+from focops_jax.config import TrainConfig
+
+PARAMS_FILE = "params.npz"
+CONFIG_FILE = "config.json"
+CHECKPOINTS_DIR = "checkpoints"
+
+
+@dataclasses.dataclass(frozen=True)
+class SavedPolicy:
+  config: TrainConfig
+  arrays: dict[str, Any]   # {"policy": nested dict of arrays, "obs_mean": [obs], "obs_std": [obs]}
+  run_dir: str             # the run's folder (where results go by default)
+  source: str              # the file or checkpoint folder read
+  kind: str                # "params" or "checkpoint"
+  step: int | None = None  # the checkpoint's step (iteration)
+
+  def describe(self) -> str:
+    return self.source if self.kind == "params" else f"{self.source} (checkpoint at iteration {self.step})"
+
+
+def config_from_json(fields: dict[str, Any], where: str) -> TrainConfig:
+  """A TrainConfig from its JSON form (config.json's "config", a checkpoint's identity): lists back to
+  tuples, "inf"/"nan" strings back to floats; validated as any TrainConfig."""
+  _register_probe_envs(fields.get("env"))
+  known = {f.name: f for f in dataclasses.fields(TrainConfig)}
+  unknown = sorted(set(fields) - set(known))
+  if unknown:
+    raise ValueError(f"{where}: config fields {unknown} are not TrainConfig fields (written by another version?)")
+  values = {}
+  for name, value in fields.items():
+    if isinstance(value, list):
+      value = tuple(value)
+    elif isinstance(value, str) and "float" in str(known[name].type):
+      value = float(value)
+    values[name] = value
+  try:
+    return TrainConfig(**values)
+  except (TypeError, ValueError) as error:
+    raise ValueError(f"{where}: the run's config is not valid here: {error}") from None
+
+
+def _register_probe_envs(name: Any) -> None:
+  # Probe envs register themselves on import; a run trained on one names it in its config.
+  if isinstance(name, str) and name.startswith("probe-"):
+    from focops_jax import probe_envs  # noqa: F401
+
+
+def _read_json(path: str) -> dict[str, Any]:
+  try:
+    with open(path) as f:
+      return json.load(f)
+  except OSError as error:
+    raise ValueError(f"{path}: cannot be read: {error.strerror or error}") from None
+  except json.JSONDecodeError as error:
+    raise ValueError(f"{path}: not valid JSON ({error})") from None
+
+
+def _unflatten(flat: dict[str, np.ndarray]) -> dict[str, Any]:
+  tree: dict[str, Any] = {}
+  for path, value in flat.items():
+    node = tree
+    *parents, leaf = path.split("/")
+    for part in parents:
+      node = node.setdefault(part, {})
+    node[leaf] = value
+  return tree
+
+
+def _run_config(run_dir: str) -> TrainConfig:
+  path = os.path.join(run_dir, CONFIG_FILE)
+  if not os.path.exists(path):
+    raise ValueError(f"{run_dir}: no {CONFIG_FILE} (written by `focops train`), so the run's env and networks "
+                     "are unknown")
+  manifest = _read_json(path)
+  if not isinstance(manifest.get("config"), dict):
+    raise ValueError(f"{path}: has no \"config\" section; is it a focops train run's config.json?")
+  return config_from_json(manifest["config"], path)
+
+
+def _load_params_file(path: str, run_dir: str) -> SavedPolicy:
+  config = _run_config(run_dir)
+  try:
+    with np.load(path, allow_pickle=False) as npz:
+      flat = {name: np.asarray(npz[name]) for name in npz.files}
+  except (OSError, ValueError, EOFError) as error:
+    raise ValueError(f"{path}: not a readable .npz file ({type(error).__name__}: {error})") from None
+  missing = [name for name in ("obs_mean", "obs_std") if name not in flat]
+  policy = {name[len("policy/"):]: value for name, value in flat.items() if name.startswith("policy/")}
+  if missing or not policy:
+    raise ValueError(f"{path}: not a policy parameter file (needs policy/..., obs_mean, obs_std; has "
+                     f"{sorted(flat)[:6]}); `focops train` writes it as params.npz")
+  arrays = {"policy": _unflatten(policy), "obs_mean": flat["obs_mean"], "obs_std": flat["obs_std"]}
+  return SavedPolicy(config=config, arrays=arrays, run_dir=run_dir, source=path, kind="params")
+
+
+def _checkpoint_steps(directory: str) -> list[int]:
+  from focops_jax import checkpoint
+
+  checkpoints = checkpoint.Checkpointer(directory, read_only=True)
+  try:
+    return checkpoints.steps()
+  finally:
+    checkpoints.close()
+
+
+def _load_checkpoint(directory: str, step: int | None) -> SavedPolicy:
+  from focops_jax import checkpoint, normalization
+
+  checkpoints = checkpoint.Checkpointer(directory, read_only=True)
+  try:
+    steps = checkpoints.steps()
+    if not steps:
+      raise ValueError(f"{directory}: holds no complete checkpoint")
+    step = steps[-1] if step is None else step
+    where = os.path.join(directory, str(step))
+    try:
+      arrays, _, meta = checkpoints.read(step)
+    except checkpoint.NoCheckpoint as error:
+      raise ValueError(str(error)) from None
+    except Exception as error:  # noqa: BLE001 - damaged files: name the checkpoint, no traceback
+      raise ValueError(f"{where}: cannot be read ({type(error).__name__}: {error})") from None
+  finally:
+    checkpoints.close()
+  if meta.get("kind") != "train":
+    raise ValueError(f"{where}: a {meta.get('kind')!r} checkpoint, not a single training run's; evaluate one run "
+                     "(a sweep's runs are not stored as separate policies)")
+  config = config_from_json(meta.get("identity", {}).get("config", {}), where)
+  prefix = "agent/policy_params/"
+  policy = {path[len(prefix):]: value for path, value in arrays.items() if path.startswith(prefix)}
+  try:
+    stats = normalization.RunningStats(count=arrays["obs_stats/count"], mean=arrays["obs_stats/mean"],
+                                       sum_sq=arrays["obs_stats/sum_sq"])
+  except KeyError as error:
+    raise ValueError(f"{where}: no observation statistics ({error}) in the training state") from None
+  if not policy:
+    raise ValueError(f"{where}: no policy parameters in the training state")
+  resolved = {"policy": _unflatten(policy), "obs_mean": np.asarray(normalization.mean(stats)),
+              "obs_std": np.asarray(normalization.std(stats, config.obs_std_floor))}
+  run_dir = os.path.dirname(directory) if os.path.basename(directory) == CHECKPOINTS_DIR else directory
+  return SavedPolicy(config=config, arrays=resolved, run_dir=run_dir, source=where, kind="checkpoint", step=step)
+
+
+def load_saved_policy(path: str, flag: str = "RUN") -> SavedPolicy:
+  """Read a policy from a run folder (its params.npz, else its newest checkpoint), a params .npz file, a
+  checkpoints folder (newest) or one checkpoint's folder `checkpoints/<step>`."""
+  path = os.path.abspath(path)
+  if not os.path.exists(path):
+    raise ValueError(f"{flag}: {path} does not exist")
+  if os.path.isfile(path):
+    if not path.endswith(".npz"):
+      raise ValueError(f"{flag}: {path} is a file but not an .npz; give a run folder, its {PARAMS_FILE}, or a "
+                       "checkpoint folder")
+    return _load_params_file(path, os.path.dirname(path))
+  if os.path.exists(os.path.join(path, PARAMS_FILE)):
+    return _load_params_file(os.path.join(path, PARAMS_FILE), path)
+  parent, name = os.path.split(path)
+  if name.isdigit() and os.path.isdir(parent) and int(name) in _checkpoint_steps(parent):
+    return _load_checkpoint(parent, int(name))
+  if os.path.isdir(os.path.join(path, CHECKPOINTS_DIR)) and _checkpoint_steps(os.path.join(path, CHECKPOINTS_DIR)):
+    return _load_checkpoint(os.path.join(path, CHECKPOINTS_DIR), None)  # a run that has no params.npz yet
+  if _checkpoint_steps(path):
+    return _load_checkpoint(path, None)
+  raise ValueError(f"{flag}: {path} is neither a run folder (config.json + {PARAMS_FILE} or {CHECKPOINTS_DIR}/), a "
+                   f"params .npz, nor a checkpoint folder")
+
+
+def check_fits(saved: SavedPolicy, networks: Any) -> None:
+  """Refuse parameters whose tree or shapes differ from the networks the config builds for its env."""
+  import jax
+
+  expected = jax.eval_shape(lambda: networks.init_params(jax.random.PRNGKey(0), 0.0)[0])
+  where = f"{saved.describe()}"
+  found_paths = {jax.tree_util.keystr(p, simple=True, separator="/"): np.shape(x)
+                 for p, x in jax.tree_util.tree_flatten_with_path(saved.arrays["policy"])[0]}
+  wanted_paths = {jax.tree_util.keystr(p, simple=True, separator="/"): tuple(x.shape)
+                  for p, x in jax.tree_util.tree_flatten_with_path(expected)[0]}
+  differences = [f"{name}: {found_paths.get(name, 'missing')} vs {wanted_paths.get(name, 'none expected')}"
+                 for name in sorted(set(found_paths) | set(wanted_paths))
+                 if found_paths.get(name) != wanted_paths.get(name)]
+  obs = (networks.obs_size,)
+  for name in ("obs_mean", "obs_std"):
+    if np.shape(saved.arrays[name]) != obs:
+      differences.append(f"{name}: {np.shape(saved.arrays[name])} vs {obs}")
+  if differences:
+    raise ValueError(f"{where}: the parameters do not fit {saved.config.env}'s policy (obs {networks.obs_size}, "
+                     f"actions {networks.action_size}, hidden {networks.hidden_sizes}); saved vs expected: "
+                     + "; ".join(differences[:4]))

@@ -1,0 +1,39 @@
+"""Small statistics helpers for evaluation tables (pure NumPy, no JAX).
+
+    mean, low, high = bootstrap_mean_ci(returns)   # 1000 resamples, normal 95% interval
+
+Reused by `focops eval` and by the paper's Table 4 study (mean over seeds with an interval).
+"""
+
+from __future__ import annotations
+
+import statistics
+from typing import Sequence
+
+import numpy as np
+
+
+def bootstrap_mean_ci(values: Sequence[float] | np.ndarray, num_bootstrap: int = 1000, seed: int = 0,
+                      confidence: float = 0.95) -> tuple[float, float, float]:
+  """(mean, low, high): the sample mean and a normal-approximation bootstrap interval around it,
+  mean -/+ z * std(means of `num_bootstrap` resamples with replacement), z the normal quantile of
+  `confidence` (1.96 for 0.95).
+
+  Deterministic for a given `seed`. One value gives a zero-width interval. Any NaN/inf among the values
+  gives (nan, nan, nan), as NumPy's mean would: the caller decides whether that is an error.
+  """
+  array = np.asarray(values, dtype=np.float64).reshape(-1)
+  if array.size == 0:
+    raise ValueError("bootstrap_mean_ci: needs at least one value")
+  if not (isinstance(num_bootstrap, (int, np.integer)) and num_bootstrap >= 2):
+    raise ValueError(f"bootstrap_mean_ci: num_bootstrap must be an integer >= 2, got {num_bootstrap!r}")
+  if not 0.0 < confidence < 1.0:
+    raise ValueError(f"bootstrap_mean_ci: confidence must be in (0, 1), got {confidence!r}")
+  if not np.all(np.isfinite(array)):
+    return float("nan"), float("nan"), float("nan")
+  mean = float(np.mean(array))
+  rng = np.random.default_rng(seed)
+  indices = rng.integers(0, array.size, size=(int(num_bootstrap), array.size))
+  spread = float(np.std(np.mean(array[indices], axis=1), ddof=1))
+  z = statistics.NormalDist().inv_cdf(0.5 + confidence / 2.0)
+  return mean, mean - z * spread, mean + z * spread
