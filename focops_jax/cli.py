@@ -317,7 +317,7 @@ def sweep_plan(args: SweepArgs) -> tuple[TrainConfig, dict[str, tuple[float, ...
     if name == "cost_threshold" and text == "calibrated":  # App. E: 25/50/75% of unconstrained PPO's cost
       from experiments.paper import calibrated_thresholds
 
-      axes[name] = calibrated_thresholds(args.env)
+      axes[name] = calibrated_thresholds(presets.chosen_env(args.env, args.config))  # --env may be the file's
     elif text is not None:
       axes[name] = grid.parse_number_list(f"--{name.replace('_', '-')}", text, **rules)
   for item in args.axis:

@@ -73,6 +73,14 @@ def chosen_preset(preset: str | None, config_file: str | None) -> str:
   return file_preset if file_preset is not None else DEFAULT_PRESET
 
 
+def chosen_env(env: str | None, config_file: str | None) -> str:
+  """The task a run uses: the flag's, else the config file's `env`, else hopper-speed."""
+  if env is not None:
+    return env
+  file_env = read_config_file(config_file).get("env") if config_file is not None else None
+  return file_env if file_env is not None else DEFAULT_ENV
+
+
 def preset_config(name: str, env: str, **overrides) -> TrainConfig:
   """The preset `name` for `env` (algo in `overrides`, default FOCOPS); `overrides` win."""
   return paper_config(env, **{**check_preset(name).overrides, **overrides})

@@ -79,6 +79,23 @@ def test_a_sweep_takes_its_base_config_from_the_file_and_flags_win(tmp_path):
   assert cli.sweep_plan(cli.SweepArgs(env="probe-speed"))[0].total_samples == 1_000_000  # as before
 
 
+def test_calibrated_thresholds_are_those_of_the_config_files_env(tmp_path, monkeypatch):
+  import json
+
+  from experiments import paper
+
+  registry = tmp_path / "thresholds.json"
+  registry.write_text(json.dumps({"thresholds": {"probe-speed": {"25%": 5.0, "50%": 10.0, "75%": 15.0},
+                                                 "hopper-speed": {"25%": 1.0, "50%": 2.0, "75%": 3.0}}}))
+  monkeypatch.setattr(paper, "THRESHOLDS_FILE", str(registry))
+  path = tmp_path / "base.toml"
+  path.write_text('env = "probe-speed"\n')
+  _, axes, _ = cli.sweep_plan(cli.SweepArgs(config=str(path), cost_threshold="calibrated"))
+  assert axes["cost_threshold"] == (5.0, 10.0, 15.0)
+  _, axes, _ = cli.sweep_plan(cli.SweepArgs(cost_threshold="calibrated"))  # no --env, no file: hopper-speed
+  assert axes["cost_threshold"] == (1.0, 2.0, 3.0)
+
+
 # ---- bad config files: exit code 2 before any compile, the key or field named ----
 
 VALID_KEYS = "valid keys: preset, env, algo, total_samples"
