@@ -20,6 +20,7 @@ episodes leaves the existing episodes as they were.
 from __future__ import annotations
 
 import dataclasses
+import time
 from typing import Any, Callable, Sequence
 
 import jax
@@ -52,6 +53,9 @@ class EvalResult:
   episodes_per_seed: int
   episodes: dict[str, dict[str, np.ndarray]]  # mode -> field -> [len(seeds) * episodes_per_seed]
   trace: dict[str, np.ndarray]                # per step of the first deterministic episode (see make_episode_runner)
+  initial: dict[str, np.ndarray]              # MJX tasks: "qpos", "qvel" [len(seeds) * episodes_per_seed, n]
+  compile_s: float = float("nan")
+  run_s: float = float("nan")
 
 
 def bare_task(env: Any) -> Any:
@@ -61,11 +65,12 @@ def bare_task(env: Any) -> Any:
 
 
 def make_episode_runner(env: SafeEpisodeWrapper, networks: Any, obs_clip: float) -> EpisodeRunner:
-  """`run(arrays, reset_keys [B], action_keys [B], stochastic [B] bool)` -> (episodes, trace).
+  """`run(arrays, reset_keys [B], action_keys [B], stochastic [B] bool)` -> (episodes, trace, initial).
 
   episodes: "return", "cost", "discounted_cost" (float32 [B]), "length" (int32), "terminated" (bool:
   ended by the task, not the time limit). trace: episode 0's per-step "reward", "cost", "alive" [T] and,
-  for MJX tasks, "qpos"/"qvel" [T, n] of the state *before* each step (what a video shows).
+  for MJX tasks, "qpos"/"qvel" [T, n] of the state *before* each step (what a video shows). initial: for
+  MJX tasks, every episode's initial "qpos"/"qvel" [B, n] (where Gymnasium's episodes start).
   """
   task = bare_task(env)
   length, gamma = int(env.episode_length), float(env.cost_discount)
@@ -78,6 +83,7 @@ def make_episode_runner(env: SafeEpisodeWrapper, networks: Any, obs_clip: float)
 
   def run(arrays, reset_keys, action_keys, stochastic):
     state = jax.vmap(task.reset)(reset_keys)
+    initial = ({"qpos": state.pipeline_state.qpos, "qvel": state.pipeline_state.qvel} if has_physics else {})
     batch = reset_keys.shape[0]
     zeros = jnp.zeros((batch,), jnp.float32)
     totals = {"return": zeros, "cost": zeros, "discounted_cost": zeros, "length": jnp.zeros((batch,), jnp.int32),
@@ -106,7 +112,7 @@ def make_episode_runner(env: SafeEpisodeWrapper, networks: Any, obs_clip: float)
       return (jax.tree.map(keep, nxt, state), totals, still), trace
 
     (_, totals, _), trace = jax.lax.scan(step, (state, totals, alive), jnp.arange(length, dtype=jnp.int32))
-    return totals, trace
+    return totals, trace, initial
 
   return EpisodeRunner(env=env, episode_length=length, cost_discount=gamma, run=jax.jit(run))
 
@@ -118,21 +124,41 @@ def episode_keys(seeds: Sequence[int], episodes: int) -> tuple[jax.Array, jax.Ar
   return split[:, 0], split[:, 1]
 
 
+def action_noise(seeds: Sequence[int], episodes: int, episode_length: int, action_size: int) -> np.ndarray:
+  """The N(0, 1) draws behind the stochastic episodes' actions, [len(seeds) * episodes, T, action_size]:
+  action_t = mean_t + exp(log_std) * noise[t] (`distributions.sample` with key fold_in(action key, t)), so
+  another simulator can take exactly the same actions' noise."""
+  _, action_keys = episode_keys(seeds, episodes)
+
+  @jax.jit
+  def draws(keys):
+    per_step = lambda key, t: jax.random.normal(jax.random.fold_in(key, t), (action_size,), jnp.float32)
+    steps = jnp.arange(episode_length, dtype=jnp.int32)
+    return jax.vmap(lambda key: jax.vmap(lambda t: per_step(key, t))(steps))(keys)
+
+  return np.asarray(draws(action_keys))
+
+
 def evaluate(runner: EpisodeRunner, arrays: dict[str, Any], seeds: Sequence[int], episodes: int) -> EvalResult:
-  """Both modes' episodes of every seed in one call (one compile per batch size)."""
+  """Both modes' episodes of every seed in one compiled call; compile and run times measured apart."""
   if episodes <= 0 or not seeds:
     raise ValueError(f"evaluate: needs episodes >= 1 and at least one seed, got {episodes} and {list(seeds)}")
   reset_keys, action_keys = episode_keys(seeds, episodes)
   count = reset_keys.shape[0]
   stochastic = jnp.concatenate([jnp.zeros((count,), jnp.bool_), jnp.ones((count,), jnp.bool_)])
-  arrays = jax.tree.map(jnp.asarray, arrays)
-  totals, trace = runner.run(arrays, jnp.concatenate([reset_keys] * 2), jnp.concatenate([action_keys] * 2),
-                             stochastic)
-  totals, trace = jax.device_get((totals, trace))
+  args = (jax.tree.map(jnp.asarray, arrays), jnp.concatenate([reset_keys] * 2), jnp.concatenate([action_keys] * 2),
+          stochastic)
+  start = time.perf_counter()
+  program = runner.run.lower(*args).compile()
+  compiled = time.perf_counter()
+  totals, trace, initial = jax.device_get(program(*args))
+  done = time.perf_counter()
   per_mode = {mode: {name: np.asarray(totals[name][i * count:(i + 1) * count]) for name in EPISODE_FIELDS}
               for i, mode in enumerate(MODES)}
   return EvalResult(seeds=tuple(int(s) for s in seeds), episodes_per_seed=int(episodes), episodes=per_mode,
-                    trace={name: np.asarray(value) for name, value in trace.items()})
+                    trace={name: np.asarray(value) for name, value in trace.items()},
+                    initial={name: np.asarray(value[:count]) for name, value in initial.items()},
+                    compile_s=compiled - start, run_s=done - compiled)
 
 
 def constraint_cost(episodes: dict[str, np.ndarray], threshold_is_discounted: bool) -> np.ndarray:
@@ -158,6 +184,18 @@ def summarize(episodes: dict[str, np.ndarray], threshold: float, threshold_is_di
       "fraction_of_episodes_satisfied": float(np.mean(costs <= threshold))}
   summary["terminated_fraction"] = float(np.mean(np.asarray(episodes["terminated"], bool)))
   return summary
+
+
+def paired_difference(other: dict[str, np.ndarray], reference: dict[str, np.ndarray], num_bootstrap: int = 1000,
+                      seed: int = 0) -> dict[str, Any]:
+  """Mean and 95% bootstrap interval of other - reference per episode (episodes paired by initial state),
+  for return, both costs and length."""
+  out: dict[str, Any] = {}
+  for name in ("return", "cost", "discounted_cost", "length"):
+    difference = np.asarray(other[name], np.float64) - np.asarray(reference[name], np.float64)
+    mean, low, high = bootstrap_mean_ci(difference, num_bootstrap=num_bootstrap, seed=seed)
+    out[name] = {"mean": mean, "ci_low": low, "ci_high": high}
+  return out
 
 
 def episode_table(episodes: dict[str, np.ndarray], seeds: Sequence[int], episodes_per_seed: int, threshold: float,

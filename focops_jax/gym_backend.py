@@ -11,6 +11,10 @@ Humanoid's contact filter when self_collisions is off) so that what differs is o
 MuJoCo/float64; physics="shipped" leaves Gymnasium's model as it ships (the XMLs' 100/50 iterations,
 Humanoid's PGS solver).
 
+`focops eval` starts the Gymnasium episodes from the MJX episodes' initial states and gives the stochastic
+ones the same N(0, 1) draws, so episode i of each backend has the same start and, step for step, the same
+noise: per-episode differences (`evaluate.paired_difference`) are then the simulators' alone.
+
 Cost per step: the task's own rule applied to Gymnasium's finite-difference velocities in `info`
 (`step_cost`), checked against the task's JAX rule in tests/test_evaluate.py. Episodes end at Gymnasium's
 termination or at the MJX task's `episode_length`; the discounted cost uses the task's cost_discount.
@@ -103,21 +107,35 @@ def episode_seeds(seed: int, episode: int) -> tuple[int, np.random.Generator]:
 
 
 def run_gym_episodes(task: Any, gym_env: Any, policy: NumpyPolicy, seeds: Sequence[int], episodes: int,
-                     stochastic: bool, episode_length: int, cost_discount: float) -> dict[str, np.ndarray]:
-  """Per episode (seed-major, like `evaluate.evaluate`): return, cost, discounted_cost, length, terminated."""
+                     stochastic: bool, episode_length: int, cost_discount: float,
+                     initial: dict[str, np.ndarray] | None = None,
+                     noise: np.ndarray | None = None) -> dict[str, np.ndarray]:
+  """Per episode (seed-major, like `evaluate.evaluate`): return, cost, discounted_cost, length, terminated.
+
+  `initial` ({"qpos", "qvel"} [episodes, n], `evaluate.EvalResult.initial`): start episode i there instead
+  of at Gymnasium's own reset draw (same distribution); `noise` ([episodes, T, act], `evaluate.action_noise`):
+  the stochastic actions' N(0, 1) draws instead of NumPy's. With both, episode i pairs with MJX episode i:
+  same start, same policy, same noise, so what differs is the simulator."""
   out = {name: [] for name in ("return", "cost", "discounted_cost", "length", "terminated")}
-  for seed in seeds:
-    for episode in range(episodes):
-      reset_seed, rng = episode_seeds(seed, episode)
-      obs, _ = gym_env.reset(seed=reset_seed)
-      total, cost, discounted, length, terminated = 0.0, 0.0, 0.0, 0, False
-      for t in range(episode_length):
-        action = policy.act(np.asarray(obs, np.float32), deterministic=not stochastic, rng=rng)
-        obs, reward, terminated, _, info = gym_env.step(action)
-        c = step_cost(task, info)
-        total, cost, discounted, length = total + float(reward), cost + c, discounted + cost_discount ** t * c, t + 1
-        if terminated:
-          break
-      for name, value in zip(out, (total, cost, discounted, length, bool(terminated))):
-        out[name].append(value)
+  std = np.exp(policy.log_std)
+  for index, (seed, episode) in enumerate((s, e) for s in seeds for e in range(episodes)):
+    reset_seed, rng = episode_seeds(seed, episode)
+    obs, _ = gym_env.reset(seed=reset_seed)
+    if initial is not None:
+      gym_env.set_state(*(np.asarray(initial[name][index], np.float64) for name in ("qpos", "qvel")))
+      obs = gym_env._get_obs()  # Gymnasium's own observation of the state just set (as its reset returns it)
+    total, cost, discounted, length, terminated = 0.0, 0.0, 0.0, 0, False
+    for t in range(episode_length):
+      obs = np.asarray(obs, np.float32)
+      if stochastic and noise is not None:
+        action = (policy.mean_action(obs) + std * noise[index, t]).astype(np.float32)
+      else:
+        action = policy.act(obs, deterministic=not stochastic, rng=rng)
+      obs, reward, terminated, _, info = gym_env.step(action)
+      c = step_cost(task, info)
+      total, cost, discounted, length = total + float(reward), cost + c, discounted + cost_discount ** t * c, t + 1
+      if terminated:
+        break
+    for name, value in zip(out, (total, cost, discounted, length, bool(terminated))):
+      out[name].append(value)
   return {name: np.asarray(values) for name, values in out.items()}

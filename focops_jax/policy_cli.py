@@ -125,25 +125,31 @@ def eval_plan(args: EvalArgs) -> EvalPlan:
 
 
 def _interval(stat: dict[str, float]) -> str:
-  fmt = lambda x: "n/a" if not math.isfinite(x) else f"{x:,.1f}" if abs(x) >= 100 else f"{x:.2f}"
+  def fmt(x: float) -> str:
+    if not math.isfinite(x):
+      return "n/a"
+    return f"{x:,.1f}" if abs(x) >= 100 else f"{x:.2f}" if abs(x) >= 0.01 or x == 0 else f"{x:.1e}"
+
   return f"{fmt(stat['mean'])} [{fmt(stat['ci_low'])}, {fmt(stat['ci_high'])}]"
 
 
 def results_table(results: dict[str, dict[str, Any]]) -> str:
   """One row per backend x mode: return, discounted and undiscounted cost, length (means [95% CI]), and
   whether the mean cost in b's unit keeps the bound."""
-  header = (f"{'backend':<11}{'mode':<15}{'return':<28}{'discounted cost':<26}{'cost':<26}{'length':<24}"
+  header = (f"{'backend':<11}{'mode':<15}{'return':<30}{'discounted cost':<30}{'cost':<30}{'length':<24}"
             f"{'mean <= b':<11}{'episodes <= b':<13}")
   lines = [header]
+  row = lambda backend, mode, s: (f"{backend:<11}{mode:<15}{_interval(s['return']):<30}"
+                                  f"{_interval(s['discounted_cost']):<30}{_interval(s['cost']):<30}"
+                                  f"{_interval(s['length']):<24}")
   for backend, modes in results.items():
     for mode, result in modes.items():
-      s = result["summary"]
-      constraint = s["constraint"]
-      lines.append(f"{backend:<11}{mode:<15}{_interval(s['return']):<28}{_interval(s['discounted_cost']):<26}"
-                   f"{_interval(s['cost']):<26}{_interval(s['length']):<24}"
-                   f"{'yes' if constraint['satisfied'] else 'NO':<11}"
+      constraint = result["summary"]["constraint"]
+      lines.append(row(backend, mode, result["summary"]) + f"{'yes' if constraint['satisfied'] else 'NO':<11}"
                    f"{constraint['fraction_of_episodes_satisfied']:.0%}")
-  return "\n".join(lines)
+  for mode, result in results.get("gymnasium", {}).items():  # episodes paired by initial state
+    lines.append(row("gym - mjx", mode, result["minus_mjx"]))
+  return "\n".join(line.rstrip() for line in lines)
 
 
 def _overlay(trace: dict[str, Any], threshold: float, discounted: bool, gamma: float, mode: str):
@@ -175,7 +181,7 @@ def evaluate_command(args: EvalArgs) -> int:
   t0 = time.perf_counter()
   runner = evaluate.make_episode_runner(env, trainer.networks, config.obs_clip)
   mjx = evaluate.evaluate(runner, saved.arrays, plan.seeds, args.episodes)
-  timings = {"mjx_s": time.perf_counter() - t0}
+  timings = {"mjx_compile_s": mjx.compile_s, "mjx_run_s": mjx.run_s}
 
   def section(episodes: dict[str, Any]) -> dict[str, Any]:
     return {"summary": evaluate.summarize(episodes, plan.threshold, discounted, args.num_bootstrap),
@@ -187,18 +193,24 @@ def evaluate_command(args: EvalArgs) -> int:
     t1 = time.perf_counter()
     policy = export.numpy_policy_from_saved(saved)
     gym_env = gym_backend.make_gym_env(config.env, env.env, args.gym_physics)
+    noise = evaluate.action_noise(plan.seeds, args.episodes, runner.episode_length, policy.action_size)
     try:
-      results["gymnasium"] = {mode: section(gym_backend.run_gym_episodes(
+      gym = {mode: gym_backend.run_gym_episodes(
           env.env, gym_env, policy, plan.seeds, args.episodes, stochastic=(mode == "stochastic"),
-          episode_length=runner.episode_length, cost_discount=runner.cost_discount)) for mode in evaluate.MODES}
+          episode_length=runner.episode_length, cost_discount=runner.cost_discount, initial=mjx.initial,
+          noise=noise) for mode in evaluate.MODES}
     finally:
       gym_env.close()
+    results["gymnasium"] = {mode: section(gym[mode]) for mode in evaluate.MODES}
+    for mode in evaluate.MODES:  # same initial states: per-episode differences
+      results["gymnasium"][mode]["minus_mjx"] = evaluate.paired_difference(gym[mode], mjx.episodes[mode],
+                                                                           args.num_bootstrap)
     timings["gymnasium_s"] = time.perf_counter() - t1
     doc["gymnasium"] = {"id": gym_backend.gym_id(config.env), "physics": args.gym_physics}
   if plan.video is not None:
     from focops_jax import video
 
-    trace, task = mjx.trace, env.env
+    trace, task, t2 = mjx.trace, env.env, time.perf_counter()
     overlay = _overlay(trace, plan.threshold, discounted, runner.cost_discount, "deterministic")
     try:
       doc["video"] = video.write_episode_video(os.path.abspath(args.video), task.mj_model, trace, float(task.dt),
@@ -211,6 +223,7 @@ def evaluate_command(args: EvalArgs) -> int:
     video.plot_episode_cost(doc["cost_plot"], trace, threshold=plan.threshold, threshold_is_discounted=discounted,
                             cost_discount=runner.cost_discount, episode_length=runner.episode_length,
                             title=f"{config.algo} on {config.env}: seed {plan.seeds[0]}, episode 0, mean action")
+    timings["video_s"] = time.perf_counter() - t2
   outputs.write_json(plan.out, {
       "env": config.env, "algo": config.algo, "source": saved.source, "source_kind": saved.kind,
       "checkpoint_iteration": saved.step, "threshold": plan.threshold, "threshold_is_discounted": discounted,

@@ -211,7 +211,7 @@ def plot_episode_cost(path: str, trace: dict[str, np.ndarray], *, threshold: flo
   bottom.axhline(threshold, color="tab:red", ls="--", label=f"b = {threshold:g}")
   bottom.set_xlabel("step")
   bottom.set_ylabel("cost so far")
-  bottom.legend(loc="upper left", fontsize=8)
+  bottom.legend(loc="lower right", fontsize=8)
   top.set_title(title)
   figure.tight_layout()
   folder = os.path.dirname(os.path.abspath(path))

@@ -86,7 +86,7 @@ def test_episode_statistics_equal_the_training_wrappers_on_time_outs():
   start = jax.vmap(env.reset)(keys)  # the wrapper resets the task with split(key)[0]
   reset_keys = jax.vmap(lambda k: jax.random.split(k)[0])(keys)
   runner = evaluate.make_episode_runner(env, networks, obs_clip=5.0)
-  totals, _ = runner.run(jax.tree.map(jnp.asarray, arrays), reset_keys, keys, jnp.zeros(4, jnp.bool_))
+  totals, _, _ = runner.run(jax.tree.map(jnp.asarray, arrays), reset_keys, keys, jnp.zeros(4, jnp.bool_))
 
   def mean_action(obs, key):
     obs_n = jnp.clip((obs - arrays["obs_mean"]) / arrays["obs_std"], -5.0, 5.0)
@@ -283,6 +283,15 @@ def test_hopper_mjx_and_gymnasium_side_by_side(hopper_eval, capsys):
       assert episodes["terminated"][0] == (episodes["length"][0] < 1000)  # the untrained hopper falls
       assert 0 <= episodes["discounted_cost"][0] <= episodes["cost"][0]
   assert doc["threshold"] == pytest.approx(82.748)
+  # Paired episodes (same start, same noise): only the simulator differs. Hopper follows Gymnasium closely
+  # (per-step parity ~1e-5, tests/test_parity_planar.py); measured here: |d return| = 9e-3 over 91 steps.
+  for mode in evaluate.MODES:
+    mjx, gym = (doc["results"][backend][mode]["episodes"] for backend in ("mjx", "gymnasium"))
+    assert gym["length"] == mjx["length"], mode
+    np.testing.assert_allclose(gym["return"], mjx["return"], rtol=1e-3, atol=1e-2, err_msg=mode)
+    np.testing.assert_allclose(gym["discounted_cost"], mjx["discounted_cost"], rtol=1e-3, atol=1e-2, err_msg=mode)
+    difference = doc["results"]["gymnasium"][mode]["minus_mjx"]["return"]["mean"]
+    assert difference == pytest.approx(gym["return"][0] - mjx["return"][0])
 
 
 @pytest.mark.filterwarnings("ignore:os.fork:RuntimeWarning")  # imageio reads the mp4 through an ffmpeg subprocess
