@@ -207,22 +207,22 @@ def evaluate_command(args: EvalArgs) -> int:
                                                                            args.num_bootstrap)
     timings["gymnasium_s"] = time.perf_counter() - t1
     doc["gymnasium"] = {"id": gym_backend.gym_id(config.env), "physics": args.gym_physics}
+  render_error = None
   if plan.video is not None:
     from focops_jax import video
 
     trace, task, t2 = mjx.trace, env.env, time.perf_counter()
-    overlay = _overlay(trace, plan.threshold, discounted, runner.cost_discount, "deterministic")
-    try:
-      doc["video"] = video.write_episode_video(os.path.abspath(args.video), task.mj_model, trace, float(task.dt),
-                                               plan.video, overlay)
-    except video.RenderError as error:
-      print(f"focops eval: error: --video: {error}", file=sys.stderr)
-      return EXIT_BAD_INPUT
-    doc["video"]["episode"] = {"mode": "deterministic", "seed": plan.seeds[0], "episode": 0}
     doc["cost_plot"] = video.cost_plot_path(os.path.abspath(args.video))
     video.plot_episode_cost(doc["cost_plot"], trace, threshold=plan.threshold, threshold_is_discounted=discounted,
                             cost_discount=runner.cost_discount, episode_length=runner.episode_length,
                             title=f"{config.algo} on {config.env}: seed {plan.seeds[0]}, episode 0, mean action")
+    overlay = _overlay(trace, plan.threshold, discounted, runner.cost_discount, "deterministic")
+    try:
+      doc["video"] = video.write_episode_video(os.path.abspath(args.video), task.mj_model, trace, float(task.dt),
+                                               plan.video, overlay)
+      doc["video"]["episode"] = {"mode": "deterministic", "seed": plan.seeds[0], "episode": 0}
+    except video.RenderError as error:  # the GL check passed before; keep the results all the same
+      render_error = str(error)
     timings["video_s"] = time.perf_counter() - t2
   outputs.write_json(plan.out, {
       "env": config.env, "algo": config.algo, "source": saved.source, "source_kind": saved.kind,
@@ -234,6 +234,9 @@ def evaluate_command(args: EvalArgs) -> int:
   print(results_table(results), flush=True)
   extras = "".join(f", {doc[k] if k == 'cost_plot' else doc[k]['path']}" for k in ("video", "cost_plot") if k in doc)
   print(f"done in {time.perf_counter() - t0:.1f} s: {plan.out}{extras}", flush=True)
+  if render_error is not None:
+    print(f"focops eval: error: --video: {render_error} (the results are written)", file=sys.stderr)
+    return EXIT_BAD_INPUT
   return 0
 
 

@@ -248,6 +248,37 @@ def _gl_problem() -> str | None:
   return None
 
 
+@pytest.mark.parametrize("suffix", [".mp4", ".gif"])
+@pytest.mark.filterwarnings("ignore:os.fork:RuntimeWarning")  # imageio runs ffmpeg as a subprocess
+def test_video_writer_and_cost_plot_from_a_trace(suffix, tmp_path):
+  """The writer on a hand-made trace of hopper's model whose episode ends after 7 of 10 steps (no JAX
+  compile): frames while alive, every `frame_stride`-th, text overlaid; and the cost plot of that trace."""
+  gl_problem = _gl_problem()
+  if gl_problem is not None:
+    pytest.skip(f"no OpenGL context here (set MUJOCO_GL): {gl_problem}")
+  import imageio.v2 as imageio
+  import envs_mjx
+
+  model = envs_mjx.make("hopper-speed", wrap=False).mj_model
+  steps = 10
+  qpos = np.tile(model.qpos0, (steps, 1))
+  qpos[:, 0] = np.linspace(0.0, 0.5, steps)  # sliding along x
+  trace = {"qpos": qpos, "qvel": np.zeros((steps, model.nv)), "alive": np.arange(steps) < 7,
+           "cost": np.full(steps, 0.9, np.float32), "reward": np.ones(steps, np.float32)}
+  path = str(tmp_path / f"clip{suffix}")
+  info = video.write_episode_video(path, model, trace, dt=0.008, settings=video.VideoSettings(32, 32, max_fps=60.0),
+                                   overlay=lambda t: ("step", str(t + 1)))
+  assert info["steps"] == 7 and info["frames"] == 3  # steps 0, 3, 6 (125 Hz -> every 3rd)
+  assert info["fps"] == pytest.approx(125 / 3)
+  frames = imageio.mimread(path)
+  assert len(frames) == 3 and frames[0].shape[:2] == (32, 32)
+  assert not any(name.startswith(".tmp-") for name in os.listdir(tmp_path))
+  plot = tmp_path / "clip-cost.png"
+  video.plot_episode_cost(str(plot), trace, threshold=82.748, threshold_is_discounted=True, cost_discount=0.99,
+                          episode_length=1000, title="a trace")
+  assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
 @pytest.fixture(scope="module")
 def hopper_run(tmp_path_factory):
   """A hopper-speed run folder as `focops train` writes it, with an untrained policy (what is evaluated does
