@@ -16,7 +16,7 @@ import math
 import os
 import sys
 import time
-from typing import Any, Literal, Optional
+from typing import Annotated, Any, Literal, Optional
 
 import tyro
 
@@ -28,7 +28,7 @@ class EvalArgs:
   """Evaluate a trained policy: whole episodes on its task, mean (deterministic) and sampled (stochastic)
   actions, per-episode return and cost, bootstrap intervals, the constraint; JSON + a table."""
 
-  run: tyro.conf.Positional[str]
+  run: Annotated[str, tyro.conf.Positional, tyro.conf.arg(metavar="RUN")]
   """A run folder written by `focops train` (its params.npz, else its newest checkpoint), a params .npz,
   its checkpoints/ folder (newest) or one checkpoint folder checkpoints/<iteration>."""
   episodes: int = 10
@@ -45,8 +45,8 @@ class EvalArgs:
   out: Optional[str] = None
   """Results JSON (default <run folder>/eval.json)."""
   video: Optional[str] = None
-  """Render the first deterministic episode (seed 0's episode 0 by default) to this .mp4 or .gif, and its
-  per-step cost to <video stem>-cost.png."""
+  """Render the first seed's episode 0 with mean actions to this .mp4 or .gif, and its per-step cost to
+  <video stem>-cost.png."""
   video_width: int = 640
   video_height: int = 480
   num_bootstrap: int = 1000
@@ -245,9 +245,9 @@ class ExportArgs:
   """Write a trained policy's weights and observation normaliser as plain arrays (.npz) for
   focops_jax/numpy_policy.py, which acts with NumPy alone."""
 
-  run: tyro.conf.Positional[str]
+  run: Annotated[str, tyro.conf.Positional, tyro.conf.arg(metavar="RUN")]
   """A run folder, its params.npz, its checkpoints/ folder or one checkpoint folder (as for `focops eval`)."""
-  out: tyro.conf.Positional[str]
+  out: Annotated[str, tyro.conf.Positional, tyro.conf.arg(metavar="OUT")]
   """The .npz to write."""
 
 
