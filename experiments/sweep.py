@@ -311,7 +311,7 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
 def load_run_policy(out_dir: str, run: int) -> dict[str, Any]:
   """Run `run`'s final policy from a finished sweep, as `Trainer.policy_params` gives it
   ({"policy": params, "obs_mean", "obs_std"}, NumPy), e.g. for `focops_jax.evaluate`."""
-  from focops_jax.saved_policy import _unflatten
+  from focops_jax.saved_policy import unflatten_params
 
   with open(os.path.join(out_dir, "sweep.json")) as f:
     runs_per_group = int(json.load(f)["runs_per_group"])
@@ -319,7 +319,7 @@ def load_run_policy(out_dir: str, run: int) -> dict[str, Any]:
   with np.load(path) as npz:
     flat = {name: np.asarray(npz[name][run % runs_per_group]) for name in npz.files}
   policy = {name[len("policy/"):]: value for name, value in flat.items() if name.startswith("policy/")}
-  return {"policy": _unflatten(policy), "obs_mean": flat["obs_mean"], "obs_std": flat["obs_std"]}
+  return {"policy": unflatten_params(policy), "obs_mean": flat["obs_mean"], "obs_std": flat["obs_std"]}
 
 
 def _group_key(group: int) -> str:

@@ -25,16 +25,25 @@ def register_env(name: str, factory: Callable[..., Any], *, replace: bool = Fals
   _EXTRA_ENVS[name] = factory
 
 
+def _load_probe_envs() -> None:
+  # The probe envs (focops_jax/probe_envs.py) register on import; loaded on first lookup so that
+  # `focops train --env probe-speed` works from the command line, not only after an import in Python.
+  from focops_jax import probe_envs  # noqa: F401
+
+
 def env_names() -> tuple[str, ...]:
+  _load_probe_envs()
   return tuple(sorted(set(_EXTRA_ENVS) | set(envs_mjx.names())))
 
 
 def is_known(name: str) -> bool:
+  _load_probe_envs()
   return name in _EXTRA_ENVS or name in envs_mjx.names()
 
 
 def make_env(name: str, **overrides) -> Any:
   """The wrapped env `name`; `overrides` go to its config (e.g. `cost_discount`)."""
+  _load_probe_envs()
   if name in _EXTRA_ENVS:
     return _EXTRA_ENVS[name](**overrides)
   return envs_mjx.make(name, **overrides)
@@ -42,6 +51,7 @@ def make_env(name: str, **overrides) -> Any:
 
 def default_cost_threshold(name: str) -> float:
   """The task's own cost bound b (in the unit of its `threshold_is_discounted`), without building MJX."""
+  _load_probe_envs()
   if name in _EXTRA_ENVS:
     return float(_EXTRA_ENVS[name]().cost_threshold)
   return float(envs_mjx.default_config(name).threshold)

@@ -77,7 +77,8 @@ def _read_json(path: str) -> dict[str, Any]:
     raise ValueError(f"{path}: not valid JSON ({error})") from None
 
 
-def _unflatten(flat: dict[str, np.ndarray]) -> dict[str, Any]:
+def unflatten_params(flat: dict[str, np.ndarray]) -> dict[str, Any]:
+  """'/'-joined tree paths (as `outputs.save_params` writes them) back to a nested dict."""
   tree: dict[str, Any] = {}
   for path, value in flat.items():
     node = tree
@@ -111,7 +112,7 @@ def _load_params_file(path: str, run_dir: str) -> SavedPolicy:
   if missing or not policy:
     raise ValueError(f"{path}: not a policy parameter file (needs policy/..., obs_mean, obs_std; has "
                      f"{sorted(flat)[:6]}); `focops train` writes it as params.npz")
-  arrays = {"policy": _unflatten(policy), "obs_mean": flat["obs_mean"], "obs_std": flat["obs_std"]}
+  arrays = {"policy": unflatten_params(policy), "obs_mean": flat["obs_mean"], "obs_std": flat["obs_std"]}
   return SavedPolicy(config=config, arrays=arrays, run_dir=run_dir, source=path, kind="params")
 
 
@@ -156,7 +157,7 @@ def _load_checkpoint(directory: str, step: int | None) -> SavedPolicy:
     raise ValueError(f"{where}: no observation statistics ({error}) in the training state") from None
   if not policy:
     raise ValueError(f"{where}: no policy parameters in the training state")
-  resolved = {"policy": _unflatten(policy), "obs_mean": np.asarray(normalization.mean(stats)),
+  resolved = {"policy": unflatten_params(policy), "obs_mean": np.asarray(normalization.mean(stats)),
               "obs_std": np.asarray(normalization.std(stats, config.obs_std_floor))}
   run_dir = os.path.dirname(directory) if os.path.basename(directory) == CHECKPOINTS_DIR else directory
   return SavedPolicy(config=config, arrays=resolved, run_dir=run_dir, source=where, kind="checkpoint", step=step)
