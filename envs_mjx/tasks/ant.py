@@ -211,8 +211,8 @@ class FreeBodyLocomotionEnv(SafeMjxEnv):
     reward, cost, task_metrics = self._task_terms(data, action, xy_after, velocity, healthy, cfrc_ext)
     obs = self._observation(data, data.qpos, cfrc_ext)
     done = (1.0 - healthy) if self.config.terminate_when_unhealthy else jnp.zeros((), jnp.float32)
-    metrics = self._position_metrics(data, xy_after, velocity)
-    metrics.update(task_metrics)
+    # Keys a caller's wrapper added (brax's EvalWrapper adds "reward") stay, as brax's own envs keep them.
+    metrics = {**state.metrics, **self._position_metrics(data, xy_after, velocity), **task_metrics}
     info = dict(state.info, cost=cost.astype(jnp.float32))
     return state.replace(pipeline_state=data, obs=obs, reward=reward.astype(jnp.float32),
                          done=done.astype(jnp.float32), metrics=metrics, info=info)

@@ -125,7 +125,8 @@ class PlanarSpeedEnv(SafeMjxEnv):
 
     info = dict(state.info, cost=self.step_cost(*velocity))
     return state.replace(pipeline_state=pipeline_state, obs=self._get_obs(pipeline_state), reward=reward,
-                         done=done, metrics=self._metrics(pipeline_state, velocity, rewards), info=info)
+                         done=done, metrics={**state.metrics, **self._metrics(pipeline_state, velocity, rewards)},
+                         info=info)  # keys a caller's wrapper added (brax's EvalWrapper: "reward") stay
 
   def step_cost(self, x_velocity: jax.Array, y_velocity: jax.Array | None = None) -> jax.Array:
     """Cost of a step at this velocity: |vx| (paper; the planar speed where y moves too, as the Swimmer's)
