@@ -337,7 +337,7 @@ def build_table4(root: str, envs: Sequence[str], episodes: int = 10, seeds: Sequ
       theirs = [f"{paper[a][0]:g} ± {paper[a][1]:g}" if a in paper else "" for a in CONSTRAINED_ALGOS]
       head = f"{env} ({by_algo[CONSTRAINED_ALGOS[0]]['threshold']:.2f})" if quantity == "reward" else ""
       lines.append(f"| {head} | {quantity} | " + " | ".join(ours + theirs) + " |")
-  _write_text(os.path.join(root, "table4.md"), "\n".join(lines) + "\n\n(no feasible seed: the algorithm ended "
+  _write_text(os.path.join(root, "table4.md"), "\n".join(lines) + "\n\n(\"no feasible seed\" in a cell: the algorithm ended "
               "above the bound on every seed)\n")
 
 
