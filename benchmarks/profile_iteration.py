@@ -73,7 +73,7 @@ def profile(env_name: str, num_runs: int, iterations: int, repeats: int, env_ove
   times, compiles = {}, {}
 
   # Physics alone, on all runs' envs as one flat batch of width num_runs * num_envs.
-  raw = envs.make_env(env_name, **env_overrides).unwrapped if hasattr(env, "unwrapped") else None
+  raw = getattr(env, "unwrapped", None)  # the bare task inside the wrapper (brax's Wrapper.unwrapped)
   actions = jax.random.uniform(jax.random.key(1), (width, env.action_size), minval=-1.0, maxval=1.0)
   for phase, stepper in (("env_raw", raw), ("env_wrapped", env)):
     if stepper is None:

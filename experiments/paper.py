@@ -34,6 +34,7 @@ import numpy as np
 
 from experiments import paper_values
 from focops_jax import outputs
+from focops_jax.plotting import save_figure
 from focops_jax.stats import bootstrap_mean_ci
 
 SPEED_TASKS = ("ant-speed", "halfcheetah-speed", "hopper-speed", "humanoid-speed", "swimmer-speed",
@@ -135,10 +136,20 @@ def _same(a: Any, b: Any) -> bool:
 
 
 def running_last_episodes_mean(values: np.ndarray, episodes: np.ndarray, count: int = 100) -> np.ndarray:
-  """For every iteration i, the mean over the last (about) `count` episodes finished up to i."""
-  from experiments.sweep import last_episodes_mean
-
-  return np.array([last_episodes_mean(values[:i + 1], episodes[:i + 1], count) for i in range(len(values))])
+  """For every iteration i, `sweep.last_episodes_mean` of iterations 0..i (the mean over the last (about)
+  `count` episodes finished up to i), from prefix sums instead of a pass per iteration: the window is the
+  shortest run of whole iterations ending at i whose episodes reach `count` (all of them if fewer)."""
+  values, episodes = np.asarray(values, np.float64), np.asarray(episodes, np.float64)
+  counted = (episodes > 0) & np.isfinite(values)
+  weights = np.where(counted, episodes, 0.0)
+  weight_sums = np.concatenate([[0.0], np.cumsum(weights)])
+  value_sums = np.concatenate([[0.0], np.cumsum(np.where(counted, values * weights, 0.0))])
+  ends = np.arange(1, len(values) + 1)
+  # Window start: the last prefix whose weight leaves >= count episodes after it (0 when none does).
+  starts = np.maximum(np.searchsorted(weight_sums, weight_sums[ends] - count, side="right") - 1, 0)
+  window = weight_sums[ends] - weight_sums[starts]
+  with np.errstate(invalid="ignore", divide="ignore"):
+    return np.where(window > 0, (value_sums[ends] - value_sums[starts]) / window, np.nan)
 
 
 def read_sweep(folder: str) -> SweepRuns:
@@ -200,7 +211,7 @@ def build_thresholds(root: str, envs: Sequence[str], write_registry: bool = Fals
   for env, row in table.items():
     lines.append(f"| {env} | {row['ppo_cost']:.2f} | {row['25%']:.2f} | {row['50%']:.2f} | {row['75%']:.2f} | "
                  f"{row['paper_threshold']} |")
-  _write_text(os.path.join(root, "thresholds.md"), "\n".join(lines) + "\n")
+  outputs.write_atomic(os.path.join(root, "thresholds.md"), "\n".join(lines) + "\n")
   if write_registry:  # what `--cost-threshold calibrated` reads
     outputs.write_json(THRESHOLDS_FILE, doc)
   return doc
@@ -289,8 +300,7 @@ def _write_curves(root: str, name: str, envs: Sequence[str], series: dict) -> No
   axes[1, 0].set_ylabel("cost (last 100 episodes)")
   axes[0, -1].legend(fontsize=7)
   fig.tight_layout()
-  _save_figure(fig, os.path.join(root, f"{name}.png"))
-  plt.close(fig)
+  save_figure(fig, os.path.join(root, f"{name}.png"), dpi=120)
   outputs.write_atomic(os.path.join(root, f"{name}.csv"), buffer.getvalue())
 
 
@@ -337,7 +347,7 @@ def build_table4(root: str, envs: Sequence[str], episodes: int = 10, seeds: Sequ
       theirs = [f"{paper[a][0]:g} ± {paper[a][1]:g}" if a in paper else "" for a in CONSTRAINED_ALGOS]
       head = f"{env} ({by_algo[CONSTRAINED_ALGOS[0]]['threshold']:.2f})" if quantity == "reward" else ""
       lines.append(f"| {head} | {quantity} | " + " | ".join(ours + theirs) + " |")
-  _write_text(os.path.join(root, "table4.md"), "\n".join(lines) + "\n\n(\"no feasible seed\" in a cell: the algorithm ended "
+  outputs.write_atomic(os.path.join(root, "table4.md"), "\n".join(lines) + "\n\n(\"no feasible seed\" in a cell: the algorithm ended "
               "above the bound on every seed)\n")
 
 
@@ -397,7 +407,7 @@ def build_sensitivity(root: str, table: str, envs: Sequence[str], values: Sequen
       for i in (0, 1):
         cells.append(f"{row[c][i]:.2f}" + (f" ({theirs[i]:.2f})" if theirs else ""))
     lines.append(f"| {value:g} | " + " | ".join(cells) + " |")
-  _write_text(os.path.join(root, f"{table}.md"), "\n".join(lines) + "\n")
+  outputs.write_atomic(os.path.join(root, f"{table}.md"), "\n".join(lines) + "\n")
 
 
 # ---- files ----
@@ -405,16 +415,6 @@ def build_sensitivity(root: str, table: str, envs: Sequence[str], values: Sequen
 def _provenance(root: str) -> dict[str, Any]:
   manifest = outputs.run_manifest({})
   return {k: manifest[k] for k in ("commit", "device", "versions")} | {"root": root}
-
-
-def _write_text(path: str, text: str) -> None:
-  outputs.write_atomic(path, text)
-
-
-def _save_figure(fig: Any, path: str) -> None:
-  tmp = os.path.join(os.path.dirname(os.path.abspath(path)), f".tmp-{os.path.basename(path)}")
-  fig.savefig(tmp, dpi=120, format="png")
-  os.replace(tmp, path)
 
 
 def _fmt(value: Any) -> str:

@@ -113,22 +113,20 @@ def fit_runs_per_group(compile_for: Callable[[int], Any], num_runs: int, memory_
     runs = round_up((runs + 1) // 2)
 
 
-def runs_mesh(num_devices: int | None) -> jax.sharding.Mesh | None:
-  """A 1-D mesh named "runs" over the first `num_devices` devices (default all); None for one device."""
+def runs_devices(num_devices: int | None) -> list[Any]:
+  """The first `num_devices` devices (default all) that a sweep spreads its runs over."""
   available = jax.devices()
   count = len(available) if num_devices is None else num_devices
   if not 1 <= count <= len(available):
     raise ValueError(f"num_devices must be in [1, {len(available)}] (the devices JAX sees), got {num_devices}")
-  return None if count == 1 else jax.sharding.Mesh(np.array(available[:count]), ("runs",))
+  return available[:count]
 
 
-def devices_for_group(mesh: jax.sharding.Mesh | None, runs_per_group: int) -> jax.sharding.Mesh | None:
-  """The largest prefix of `mesh` whose size divides `runs_per_group` (a resumed sweep keeps its groups,
-  whatever the device count now)."""
-  if mesh is None:
-    return None
-  count = max(d for d in range(1, mesh.devices.size + 1) if runs_per_group % d == 0)
-  return None if count == 1 else jax.sharding.Mesh(mesh.devices[:count], ("runs",))
+def mesh_for_group(devices: Sequence[Any], runs_per_group: int) -> jax.sharding.Mesh | None:
+  """A 1-D "runs" mesh over the largest prefix of `devices` whose size divides `runs_per_group` (a resumed
+  sweep keeps its groups, whatever the device count now); None for one device."""
+  count = max(d for d in range(1, len(devices) + 1) if runs_per_group % d == 0)
+  return None if count == 1 else jax.sharding.Mesh(np.array(devices[:count]), ("runs",))
 
 
 def device_memory_limit() -> int | None:
@@ -149,7 +147,7 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
     raise ValueError("checkpoints (checkpoint_every > 0 or resume) need an out_dir")
   if resume and checkpoint_every == 0:
     raise ValueError("resume needs checkpoints to go on writing: checkpoint_every must be > 0")
-  mesh = runs_mesh(num_devices)
+  devices = runs_devices(num_devices)
   points = grid.cartesian(axes, list(seeds))
   if config.eta is None and "delta" in axes and "eta" not in axes:
     points = [{**p, "eta": p["delta"]} for p in points]  # eta=None means the gate is 1[KL <= delta]
@@ -195,7 +193,7 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
   group_programs: dict[int, tuple] = {}
 
   def programs_for(runs: int):
-    group_mesh = devices_for_group(mesh, runs)
+    group_mesh = mesh_for_group(devices, runs)
     key = 1 if group_mesh is None else group_mesh.devices.size
     if key not in group_programs:
       group_programs[key] = programs(group_mesh)
@@ -207,12 +205,11 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
     state = jax.eval_shape(init_runs, hp)
     return run_runs.lower(state, hp).compile()
 
-  num_mesh_devices = 1 if mesh is None else mesh.devices.size
   t0 = time.perf_counter()
   if runs_per_group is None:
     # Whole multiples of the device count, so that every device gets the same number of runs.
     runs_per_group, program = fit_runs_per_group(compile_for, len(points), device_memory_limit(),
-                                                 multiple=num_mesh_devices)
+                                                 multiple=len(devices))
   else:
     if resume_meta is None:  # a resumed sweep keeps its groups (padded to its device count then)
       runs_per_group = max(1, min(runs_per_group, len(points)))

@@ -361,11 +361,12 @@ def validate_sweep(args: SweepArgs) -> None:
   config, axes, seeds = sweep_plan(args)
   logging_sinks.options_from(args).check()
   if args.num_devices is not None:
-    import jax
+    from experiments.sweep import runs_devices
 
-    if not 1 <= args.num_devices <= len(jax.devices()):
-      raise ValueError(f"--num-devices: expected 1..{len(jax.devices())} (the devices JAX sees), "
-                       f"got {args.num_devices}")
+    try:
+      runs_devices(args.num_devices)  # the sweep's own check, before any compile
+    except ValueError as error:
+      raise ValueError(f"--num-devices: {error}") from None
   if args.resume and args.checkpoint_every == 0:
     raise ValueError("--resume needs checkpoints to go on writing: --checkpoint-every must be > 0")
   out = checkpoint.ensure_writable_dir(sweep_out_dir(args, config), "--out")

@@ -29,12 +29,7 @@ def plot_learning_curves(metrics: Mapping[str, np.ndarray], path: str, *, thresh
     ax_cost.legend(loc="best")
   if title:
     fig.suptitle(title)
-  folder = os.path.dirname(os.path.abspath(path))
-  os.makedirs(folder, exist_ok=True)
-  tmp = os.path.join(folder, ".tmp-" + os.path.basename(path))
-  fig.savefig(tmp, dpi=110, format=os.path.splitext(path)[1].lstrip(".") or "png")
-  plt.close(fig)
-  os.replace(tmp, path)
+  save_figure(fig, path)
 
 
 def plot_sweep_curves(samples: np.ndarray, groups: Mapping[str, tuple[np.ndarray, np.ndarray]], path: str, *,
@@ -68,9 +63,17 @@ def plot_sweep_curves(samples: np.ndarray, groups: Mapping[str, tuple[np.ndarray
   axes[1].legend(loc="best", fontsize=8)
   if title:
     fig.suptitle(title)
+  save_figure(fig, path, image_format="png")
+
+
+def save_figure(fig, path: str, *, dpi: int = 110, image_format: str | None = None) -> None:
+  """Write `fig` atomically (a temp file in the same folder, then a rename) and close it; the format from
+  the path's extension unless given."""
+  import matplotlib.pyplot as plt
+
   folder = os.path.dirname(os.path.abspath(path))
   os.makedirs(folder, exist_ok=True)
   tmp = os.path.join(folder, ".tmp-" + os.path.basename(path))
-  fig.savefig(tmp, dpi=110, format="png")
+  fig.savefig(tmp, dpi=dpi, format=image_format or os.path.splitext(path)[1].lstrip(".") or "png")
   plt.close(fig)
   os.replace(tmp, path)
