@@ -15,6 +15,7 @@ Rows (benchmarks/results/<device-slug>.json, see benchmarks/results_io.py):
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import sys
 import time
@@ -56,7 +57,7 @@ def focops_config(s: Setting, iterations: int):
                       total_samples=s.batch_size * iterations, delta=1e9, eta=1e9)
 
 
-def measure_focops(s: Setting, iterations: int, num_runs: int = 1) -> dict:
+def measure_focops(s: Setting, iterations: int, num_runs: int = 1, lock_path: str | None = None) -> dict:
   from experiments import grid
   from focops_jax.train import make_train
 
@@ -70,18 +71,19 @@ def measure_focops(s: Setting, iterations: int, num_runs: int = 1) -> dict:
   t0 = time.perf_counter()
   program = run.lower(state, hp).compile()
   compile_s = time.perf_counter() - t0
-  state, metrics = program(state, hp)  # warm-up
-  jax.block_until_ready(metrics)
-  t0 = time.perf_counter()
-  state, metrics = program(state, hp)
-  jax.block_until_ready(metrics)
-  wall = time.perf_counter() - t0
+  with env_bench.exclusive(lock_path):
+    state, metrics = program(state, hp)  # warm-up
+    jax.block_until_ready(metrics)
+    t0 = time.perf_counter()
+    state, metrics = program(state, hp)
+    jax.block_until_ready(metrics)
+    wall = time.perf_counter() - t0
   samples = num_runs * iterations * s.batch_size
   return _row("focops", s, samples / wall, compile_s, num_runs=num_runs, iterations=iterations, run_s=wall,
               epochs_mean=float(jnp.mean(metrics["epochs"])))
 
 
-def measure_brax_ppo(s: Setting, iterations: int) -> dict:
+def measure_brax_ppo(s: Setting, iterations: int, lock_path: str | None = None) -> dict:
   if not hasattr(jax, "device_put_replicated"):  # removed from jax's namespace; brax 0.14.2 still calls it
     from jax._src import api as _api
     jax.device_put_replicated = _api.device_put_replicated
@@ -89,6 +91,14 @@ def measure_brax_ppo(s: Setting, iterations: int) -> dict:
 
   env = envs_mjx.make(s.env, wrap=False)  # brax wraps the bare task with its own episode/auto-reset wrappers
   sps: list[float] = []
+  lock = contextlib.ExitStack()
+
+  def progress(step, metrics):
+    if "training/sps" in metrics:
+      sps.append(float(metrics["training/sps"]))
+      if len(sps) == 2:  # both compiles are done: the steady epochs run holding the lock
+        lock.enter_context(env_bench.exclusive(lock_path))
+
   t0 = time.perf_counter()
   # 4 training epochs of `iterations` iterations each (num_evals - 1 = 4): brax compiles its training epoch
   # twice (the first call changes weak types / shardings), so only the epochs after the second are steady.
@@ -96,7 +106,8 @@ def measure_brax_ppo(s: Setting, iterations: int) -> dict:
             episode_length=1000, unroll_length=s.unroll_length, batch_size=s.num_envs // s.num_minibatches,
             num_minibatches=s.num_minibatches, num_updates_per_batch=s.num_epochs, learning_rate=3e-4,
             entropy_cost=0.0, discounting=0.99, normalize_observations=True, num_eval_envs=16, seed=0,
-            progress_fn=lambda step, m: sps.append(float(m["training/sps"])) if "training/sps" in m else None)
+            progress_fn=progress)
+  lock.close()
   total = time.perf_counter() - t0
   # The last epoch is steady state (its first two include the compiles); every epoch's value is kept.
   return _row("brax_ppo", s, sps[-1], compile_s=float("nan"), iterations=iterations, total_s_incl_compile=total,
@@ -124,6 +135,10 @@ def main(argv=None) -> int:
   parser.add_argument("--env", default=None)
   parser.add_argument("--skip", nargs="*", default=(), choices=("env_only", "focops", "brax_ppo", "runs"))
   parser.add_argument("--out", default=None)
+  parser.add_argument("--widths", type=int, nargs="*", default=None, help="num_envs values (default: the suite's)")
+  parser.add_argument("--runs", type=int, nargs="*", default=None, help="vmapped run counts (default: the suite's)")
+  parser.add_argument("--lock", default=None,
+                      help="file lock serialising the timed sections of parallel benchmark processes")
   args = parser.parse_args(argv)
   cfg = suite(args.suite or ("cpu" if jax.devices()[0].platform == "cpu" else "gpu"))
   from focops_jax import probe_envs  # noqa: F401  (registers probe-* envs, used by the smoke suite)
@@ -132,23 +147,24 @@ def main(argv=None) -> int:
   print(f"device: {results_io.device_name()} -> {out}", flush=True)
 
   def record(row: dict) -> None:
-    results_io.merge_rows(out, [row])  # after each row: a killed run keeps what it measured
+    with env_bench.exclusive(args.lock):  # after each row (a killed run keeps what it measured); shared file
+      results_io.merge_rows(out, [row])
     print(f"{row['kind']:<9} {row['env']:<14} envs {row['num_envs']:>6} runs {row['num_runs']:>4} "
           f"unroll {row['unroll_length']:>4}: {row['steps_per_sec']:>12,.0f} steps/s  compile {row['compile_s']:.1f} s",
           flush=True)
 
-  for width in cfg["widths"]:
+  for width in cfg["widths"] if args.widths is None else args.widths:
     s = Setting(env, width, cfg["unroll"], cfg["minibatches"], cfg["epochs"])
     if "env_only" not in args.skip:
-      record(env_bench.measure(env, width, cfg["env_steps"]))
+      record(env_bench.measure(env, width, cfg["env_steps"], lock_path=args.lock))
     if "focops" not in args.skip:
-      record(measure_focops(s, cfg["iterations"]))
+      record(measure_focops(s, cfg["iterations"], lock_path=args.lock))
     if cfg["brax"] and "brax_ppo" not in args.skip:
-      record(measure_brax_ppo(s, cfg["iterations"]))
+      record(measure_brax_ppo(s, cfg["iterations"], lock_path=args.lock))
   if "runs" not in args.skip:
     paper = dataclasses.replace(cfg["paper"], env=env)
-    for runs in cfg["runs"]:
-      record(measure_focops(paper, cfg["paper_runs_iterations"], num_runs=runs))
+    for runs in cfg["runs"] if args.runs is None else args.runs:
+      record(measure_focops(paper, cfg["paper_runs_iterations"], num_runs=runs, lock_path=args.lock))
   return 0
 
 
