@@ -8,8 +8,9 @@ logdir=${1:-/tmp/env-bench-logs}; shift || true
 mkdir -p "$logdir"
 lock=$(mktemp)
 export XLA_PYTHON_CLIENT_PREALLOCATE=false  # several processes share the accelerator's memory
-# last line only: an import may print to stdout (mujoco: "Failed to import mujoco_warp ...")
-tasks=$(python3 -c "import envs_mjx; print(' '.join(envs_mjx.names()))" 2>/dev/null | tail -n 1)
+# the marked line only: an import may print to stdout, even after Python's own output (mujoco: "Failed to
+# import mujoco_warp ...")
+tasks=$(python3 -c "import envs_mjx; print('TASKS:', ' '.join(envs_mjx.names()))" 2>/dev/null | sed -n 's/^TASKS: //p')
 pids=()
 for task in $tasks; do
   python3 -m benchmarks.envs --envs "$task" --lock "$lock" "$@" > "$logdir/$task.log" 2>&1 &

@@ -46,6 +46,8 @@ def device_slug(name: str | None = None) -> str:
 
 
 def git_commit() -> str:
+  if os.environ.get("FOCOPS_GIT_COMMIT"):  # set by whoever runs an exported tree (its .git may be another's)
+    return os.environ["FOCOPS_GIT_COMMIT"]
   try:
     out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
                          cwd=os.path.dirname(__file__), check=True).stdout.strip()
