@@ -38,10 +38,11 @@ def exclusive(lock_path: str | None):
       fcntl.flock(handle, fcntl.LOCK_UN)
 
 
-def measure(name: str, num_envs: int, num_steps: int, repeats: int = 2, lock_path: str | None = None) -> dict:
+def measure(name: str, num_envs: int, num_steps: int, repeats: int = 2, lock_path: str | None = None,
+            overrides: dict | None = None) -> dict:
   from focops_jax.envs import make_env  # the MJX tasks plus any registered extra env (probe envs)
 
-  env = make_env(name)
+  env = make_env(name, **(overrides or {}))
   keys = jax.random.split(jax.random.key(0), num_envs)
   actions = jax.random.uniform(jax.random.key(1), (num_envs, env.action_size), minval=-1.0, maxval=1.0)
   step = jax.vmap(env.step)
@@ -69,7 +70,8 @@ def measure(name: str, num_envs: int, num_steps: int, repeats: int = 2, lock_pat
       best = min(best, time.perf_counter() - t0)
   return dict(kind="env_only", env=name, num_envs=num_envs, num_runs=1, unroll_length=num_steps,
               batch_size=num_envs * num_steps, steps_per_sec=num_envs * num_steps / best,
-              compile_s=compile_s, run_s=best, episodes_ended=int(episodes))
+              compile_s=compile_s, run_s=best, episodes_ended=int(episodes),
+              **({"env_overrides": overrides} if overrides else {}))
 
 
 def main(argv=None) -> int:
@@ -82,7 +84,10 @@ def main(argv=None) -> int:
   parser.add_argument("--repeats", type=int, default=2, help="timed runs after the warm-up (best is kept)")
   parser.add_argument("--lock", default=None,
                       help="file lock serialising the timed sections of parallel benchmark processes")
+  parser.add_argument("--override", nargs="*", default=[], help="task config overrides, NAME=VALUE (in the row)")
   args = parser.parse_args(argv)
+  from benchmarks.profile_iteration import _parse_overrides
+  overrides = _parse_overrides(args.override)
   on_cpu = jax.devices()[0].platform == "cpu"
   names = args.envs or list(envs_mjx.names())
   widths = args.widths or ([1, 8, 64] if on_cpu else [1, 64, 1024, 4096, 16384])
@@ -93,7 +98,7 @@ def main(argv=None) -> int:
   rows = []
   for name in names:
     for width in widths:
-      row = measure(name, width, num_steps, repeats=args.repeats, lock_path=args.lock)
+      row = measure(name, width, num_steps, repeats=args.repeats, lock_path=args.lock, overrides=overrides)
       rows.append(row)
       print(f"{name:<18}{width:>9}{row['steps_per_sec']:>14,.0f}{row['compile_s']:>11.1f}", flush=True)
       with exclusive(args.lock):  # parallel processes share one results file
