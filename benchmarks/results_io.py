@@ -83,19 +83,51 @@ def write_atomic(path: str, text: str) -> None:
     raise
 
 
-def merge_rows(path: str, new_rows: Iterable[dict[str, Any]]) -> dict[str, Any]:
-  """Add rows to the device's results file, replacing earlier rows with the same key."""
+def row_key(row: dict[str, Any]) -> tuple:
+  """Rows with equal keys measure the same thing; a task override or a tag makes a separate row."""
+  return tuple(row.get(k) for k in ROW_KEY) + (json.dumps(row.get("env_overrides"), sort_keys=True),
+                                                row.get("tag"))
+
+
+def merge_rows(path: str, new_rows: Iterable[dict[str, Any]], *, device: str | None = None,
+               commit: str | None = None, package_versions: dict[str, str] | None = None) -> dict[str, Any]:
+  """Add rows to the device's results file, replacing earlier rows with the same key. Each row keeps the
+  commit that measured it; the document's device, commit and versions are the latest writer's (this
+  process's unless given, e.g. when importing another machine's file: see `import_results`)."""
   doc = {"rows": []}
   if os.path.exists(path):
     with open(path) as f:
       doc = json.load(f)
-  new_rows = list(new_rows)
-  new_keys = {tuple(r.get(k) for k in ROW_KEY) for r in new_rows}
-  rows = [r for r in doc.get("rows", []) if tuple(r.get(k) for k in ROW_KEY) not in new_keys]
-  doc.update(device=device_name(), commit=git_commit(), versions=versions(), rows=rows + new_rows)
+  device = device or device_name()
+  if doc.get("device") not in (None, device):
+    raise ValueError(f"{path} holds rows of {doc['device']!r}, not {device!r}")
+  commit = commit or git_commit()
+  new_rows = [{"commit": commit, **r} for r in new_rows]
+  new_keys = {row_key(r) for r in new_rows}
+  rows = [r for r in doc.get("rows", []) if row_key(r) not in new_keys]
+  doc.update(device=device, commit=commit, versions=package_versions or versions(), rows=rows + new_rows)
   write_atomic(path, json.dumps(doc, indent=1) + "\n")
   return doc
 
 
+def import_results(src: str, results_dir: str = RESULTS_DIR) -> str:
+  """Merge a results file written on another machine into `results_dir/<its device's slug>.json`."""
+  with open(src) as f:
+    doc = json.load(f)
+  if not doc.get("rows") or "device" not in doc:
+    raise ValueError(f"{src} is not a results file (needs 'device' and non-empty 'rows')")
+  path = os.path.join(results_dir, f"{device_slug(doc['device'])}.json")
+  merge_rows(path, doc["rows"], device=doc["device"], commit=doc.get("commit", "unknown"),
+             package_versions=doc.get("versions", {}))
+  return path
+
+
 def default_results_path() -> str:
   return os.path.join(RESULTS_DIR, f"{device_slug()}.json")
+
+
+if __name__ == "__main__":  # python -m benchmarks.results_io FILE...: import other machines' results
+  import sys
+
+  for src in sys.argv[1:]:
+    print(f"{src} -> {import_results(src)}")

@@ -2,6 +2,8 @@
 
 import json
 
+import pytest
+
 from benchmarks import results_io, steps_per_sec
 
 REQUIRED = ("kind", "env", "num_envs", "num_runs", "unroll_length", "batch_size", "steps_per_sec", "compile_s")
@@ -22,6 +24,15 @@ def test_smoke_suite_writes_rows_with_the_documented_fields(tmp_path):
   assert focops["epochs_mean"] == 2.0  # early stop off: every epoch runs
 
 
+def test_widths_runs_and_skip_pick_the_rows_under_a_lock(tmp_path):
+  out = tmp_path / "bench.json"
+  argv = ["--suite", "smoke", "--widths", "4", "--runs", "--skip", "focops", "--lock", str(tmp_path / "lock"),
+          "--out", str(out)]
+  assert steps_per_sec.main(argv) == 0
+  rows = json.loads(out.read_text())["rows"]
+  assert [(r["kind"], r["num_envs"]) for r in rows] == [("env_only", 4)]
+
+
 def test_merge_rows_replaces_rows_with_the_same_key(tmp_path):
   path = str(tmp_path / "r.json")
   row = dict(kind="env_only", env="x", num_envs=1, num_runs=1, unroll_length=5, steps_per_sec=1.0)
@@ -29,6 +40,33 @@ def test_merge_rows_replaces_rows_with_the_same_key(tmp_path):
   results_io.merge_rows(path, [dict(row, steps_per_sec=2.0), dict(row, num_envs=2)])
   rows = json.load(open(path))["rows"]
   assert sorted((r["num_envs"], r["steps_per_sec"]) for r in rows) == [(1, 2.0), (2, 1.0)]
+
+
+def test_rows_with_task_overrides_or_tags_are_kept_apart(tmp_path):
+  path = str(tmp_path / "r.json")
+  row = dict(kind="env_only", env="x", num_envs=1, num_runs=1, unroll_length=5, steps_per_sec=1.0)
+  results_io.merge_rows(path, [row, dict(row, env_overrides={"solver_iterations": 1}), dict(row, tag="cmdbuf")])
+  results_io.merge_rows(path, [dict(row, env_overrides={"solver_iterations": 1}, steps_per_sec=3.0)])
+  rows = json.load(open(path))["rows"]
+  assert sorted(r["steps_per_sec"] for r in rows) == [1.0, 1.0, 3.0]
+  assert all(r["commit"] for r in rows)  # each row names the commit that measured it
+
+
+def test_import_results_files_rows_under_the_source_device(tmp_path):
+  src = tmp_path / "from-gpu.json"
+  row = dict(kind="env_only", env="x", num_envs=1, num_runs=1, unroll_length=5, steps_per_sec=1.0)
+  src.write_text(json.dumps(dict(device="NVIDIA H100 80GB HBM3", commit="abc1234", versions={"jax": "0.11.2"},
+                                 rows=[row])))
+  path = results_io.import_results(str(src), str(tmp_path / "results"))
+  assert path.endswith("nvidia-h100.json")
+  doc = json.load(open(path))
+  assert doc["device"] == "NVIDIA H100 80GB HBM3" and doc["versions"] == {"jax": "0.11.2"}
+  assert doc["rows"][0]["commit"] == "abc1234"
+  with pytest.raises(ValueError, match="holds rows of"):
+    results_io.merge_rows(path, [row], device="NVIDIA H200")
+  with pytest.raises(ValueError, match="not a results file"):
+    (tmp_path / "empty.json").write_text("{}")
+    results_io.import_results(str(tmp_path / "empty.json"))
 
 
 def test_device_slug_names_cards_simply():
