@@ -39,10 +39,12 @@ def exclusive(lock_path: str | None):
 
 
 def measure(name: str, num_envs: int, num_steps: int, repeats: int = 2, lock_path: str | None = None,
-            overrides: dict | None = None) -> dict:
+            overrides: dict | None = None, full_forward_reset: bool = False) -> dict:
   from focops_jax.envs import make_env  # the MJX tasks plus any registered extra env (probe envs)
 
   env = make_env(name, **(overrides or {}))
+  if full_forward_reset:  # A/B: the auto-reset runs brax's full mjx.forward (see SafeMjxEnv.pipeline_init)
+    env.unwrapped.full_forward_on_reset = True
   keys = jax.random.split(jax.random.key(0), num_envs)
   actions = jax.random.uniform(jax.random.key(1), (num_envs, env.action_size), minval=-1.0, maxval=1.0)
   step = jax.vmap(env.step)
@@ -71,7 +73,8 @@ def measure(name: str, num_envs: int, num_steps: int, repeats: int = 2, lock_pat
   return dict(kind="env_only", env=name, num_envs=num_envs, num_runs=1, unroll_length=num_steps,
               batch_size=num_envs * num_steps, steps_per_sec=num_envs * num_steps / best,
               compile_s=compile_s, run_s=best, episodes_ended=int(episodes),
-              **({"env_overrides": overrides} if overrides else {}))
+              **({"env_overrides": overrides} if overrides else {}),
+              **({"tag": "full_forward_reset"} if full_forward_reset else {}))
 
 
 def main(argv=None) -> int:
@@ -84,6 +87,9 @@ def main(argv=None) -> int:
   parser.add_argument("--repeats", type=int, default=2, help="timed runs after the warm-up (best is kept)")
   parser.add_argument("--lock", default=None,
                       help="file lock serialising the timed sections of parallel benchmark processes")
+  parser.add_argument("--tag", default=None, help="a label kept in each row (e.g. the XLA flags of an A/B)")
+  parser.add_argument("--full-forward-reset", action="store_true",
+                      help="auto-resets run the full mjx.forward (the A/B of the light reset; rows tagged)")
   parser.add_argument("--override", nargs="*", default=[], help="task config overrides, NAME=VALUE (in the row)")
   args = parser.parse_args(argv)
   from benchmarks.profile_iteration import _parse_overrides
@@ -98,7 +104,10 @@ def main(argv=None) -> int:
   rows = []
   for name in names:
     for width in widths:
-      row = measure(name, width, num_steps, repeats=args.repeats, lock_path=args.lock, overrides=overrides)
+      row = measure(name, width, num_steps, repeats=args.repeats, lock_path=args.lock, overrides=overrides,
+                    full_forward_reset=args.full_forward_reset)
+      if args.tag:
+        row["tag"] = args.tag
       rows.append(row)
       print(f"{name:<18}{width:>9}{row['steps_per_sec']:>14,.0f}{row['compile_s']:>11.1f}", flush=True)
       with exclusive(args.lock):  # parallel processes share one results file

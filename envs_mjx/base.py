@@ -11,10 +11,14 @@ import dataclasses
 import os
 from typing import Any, ClassVar
 
+import jax
 import jax.numpy as jnp
 import mujoco
+from brax.base import Motion, Transform
 from brax.envs.base import PipelineEnv
 from brax.io import mjcf
+from brax.mjx import pipeline as brax_mjx_pipeline
+from mujoco import mjx
 
 COST_MODES = ("paper", "safety_gymnasium")
 
@@ -98,6 +102,9 @@ class SafeMjxEnv(PipelineEnv):
   """Base of every task: holds the config, builds the MJX system, exposes the task's cost bound."""
 
   config_class: ClassVar[type[TaskConfig]] = TaskConfig
+  # False: resets skip the collision and constraint solve of `mjx.forward` (see `pipeline_init`). True
+  # restores brax's full forward; tests compare the two.
+  full_forward_on_reset: ClassVar[bool] = False
 
   def __init__(self, config: TaskConfig, mj_model: mujoco.MjModel, **kwargs: Any):
     if not isinstance(config, self.config_class):
@@ -105,6 +112,37 @@ class SafeMjxEnv(PipelineEnv):
     self.config = config
     self.mj_model = mj_model
     super().__init__(sys=mjcf.load_model(mj_model), backend="mjx", n_frames=config.frame_skip, **kwargs)
+
+  def pipeline_init(self, q: jax.Array, qd: jax.Array, act: jax.Array | None = None,
+                    ctrl: jax.Array | None = None) -> brax_mjx_pipeline.State:
+    """The physics state at (q, qd), as brax's MJX `init` builds it, but without contacts and constraints.
+
+    A reset's first observation and metrics read positions, velocities and actuator forces only (Gym's
+    reset leaves cfrc_ext at zero), and the next `mjx.step` starts with a full `mjx.forward` of its own
+    from qpos, qvel, act, ctrl, time and qacc_warmstart, none of which a forward changes. So collision
+    detection, the constraint rows and the Newton solve of the reset's forward are never read: skipping
+    them leaves every observation, reward, cost and step bit-identical (tests/test_reset_forward.py) and
+    saves one full solve per env step, since the auto-reset computes a fresh reset state at every step.
+    The contact and constraint fields of the returned state keep `mjx.make_data`'s zeros.
+    """
+    if self.full_forward_on_reset:
+      return super().pipeline_init(q, qd, act, ctrl)
+    data = mjx.make_data(self.sys).replace(qpos=q, qvel=qd)
+    if act is not None:
+      data = data.replace(act=act)
+    if ctrl is not None:
+      data = data.replace(ctrl=ctrl)
+    for stage in (mjx.kinematics, mjx.com_pos, mjx.tendon, mjx.transmission, mjx.fwd_velocity,
+                  mjx.fwd_actuation):
+      data = stage(self.sys, data)
+    # The rest as brax.mjx.pipeline.init does it.
+    x = Transform(pos=data.xpos[1:], rot=data.xquat[1:])
+    cvel = Motion(vel=data.cvel[1:, 3:], ang=data.cvel[1:, :3])
+    offset = Transform.create(pos=data.xpos[1:, :] - data.subtree_com[self.sys.body_rootid[1:]])
+    xd = offset.vmap().do(cvel)
+    contact = data._impl.contact if hasattr(data._impl, "contact") else data.contact
+    fields = dict(data.__dict__, contact=brax_mjx_pipeline._reformat_contact(self.sys, contact))
+    return brax_mjx_pipeline.State(q=data.qpos, qd=data.qvel, x=x, xd=xd, **fields)
 
   @property
   def cost_threshold(self) -> float:

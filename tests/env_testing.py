@@ -1,7 +1,8 @@
 """Shared helpers of the planar speed-task tests: one XLA compile per task and setting for the session.
 
 Compiling is most of these tests' time: per task ~35 s of CPU for the wrapped step (RK4: the step runs
-four MJX `forward`s, and the auto-reset inside it a fifth) and ~12 s for the wrapped reset. So both test
+four MJX `forward`s per substep; the auto-reset inside it only kinematics, see
+`SafeMjxEnv.pipeline_init`) and ~12 s for the wrapped reset. So both test
 files share `compiled(...)` (keyed by task and overrides, one batch size for everything), and
 `CompiledEnv.reset` gets the wrapper's reset state out of the compiled *step* instead of compiling the
 reset too: a step from a template state whose episode is at its last step ends it by truncation and

@@ -1,0 +1,66 @@
+"""Resets skip mjx.forward's contacts and constraint solve (SafeMjxEnv.pipeline_init): nothing changes.
+
+Each task runs the same wrapped rollout twice, once with the light reset and once with brax's full
+`mjx.forward`, with a 4-step time limit so that most steps of the rollout auto-reset some env. Every
+observation, reward, cost, done flag and metric must be bit-identical, and so must every field of the reset
+state that the light reset computes and that a reader of the state might use.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import envs_mjx
+
+BATCH, STEPS, EPISODE_LENGTH = 3, 10, 4
+RESET_FIELDS = ("qpos", "qvel", "xpos", "xquat", "xipos", "ximat", "subtree_com", "cinert", "cvel",
+                "qfrc_actuator", "qacc_warmstart", "act", "ctrl", "time")
+
+
+def _rollout(name: str, full_forward: bool):
+  env = envs_mjx.make(name, episode_length=EPISODE_LENGTH)
+  env.unwrapped.full_forward_on_reset = full_forward  # instance attribute: this env only
+  keys = jax.random.split(jax.random.key(0), BATCH)
+  actions = jax.random.uniform(jax.random.key(1), (STEPS, BATCH, env.action_size), minval=-1.0, maxval=1.0)
+
+  @jax.jit
+  def run(keys, actions):
+    state = jax.vmap(env.reset)(keys)
+    reset_fields = {f: getattr(state.pipeline_state, f) for f in RESET_FIELDS}
+
+    def body(state, action):
+      state = jax.vmap(env.step)(state, action)
+      out = dict(obs=state.obs, reward=state.reward, done=state.done, cost=state.info["cost"],
+                 final_obs=state.info["final_obs"], qpos=state.pipeline_state.qpos, **state.metrics)
+      return state, out
+
+    _, trajectory = jax.lax.scan(body, state, actions)
+    return reset_fields, dict(trajectory, first_obs=state.obs)
+
+  return jax.device_get(run(keys, actions))
+
+
+@pytest.mark.parametrize("name", [
+    "hopper-speed", "ant-speed",
+    *[pytest.param(n, marks=pytest.mark.slow) for n in
+      ("walker2d-speed", "halfcheetah-speed", "swimmer-speed", "ant-circle", "humanoid-speed", "humanoid-circle")],
+])
+def test_light_reset_is_bit_identical_to_a_full_forward(name):
+  light_reset, light = _rollout(name, full_forward=False)
+  full_reset, full = _rollout(name, full_forward=True)
+  assert light["done"].sum() >= BATCH * (STEPS // EPISODE_LENGTH)  # resets happened mid-rollout
+  for key in full:
+    np.testing.assert_array_equal(light[key], full[key], err_msg=f"{name}: {key}")
+  for field in RESET_FIELDS:
+    np.testing.assert_array_equal(light_reset[field], full_reset[field], err_msg=f"{name}: reset {field}")
+
+
+def test_light_reset_leaves_contact_fields_as_make_data_does():
+  env = envs_mjx.make("hopper-speed").unwrapped
+  state = jax.jit(env.reset)(jax.random.key(0))
+  data = state.pipeline_state
+  assert np.all(np.asarray(data.qfrc_constraint) == 0.0)  # no solve ran
+  assert np.all(np.isfinite(np.asarray(state.obs)))
