@@ -72,3 +72,24 @@ def test_import_results_files_rows_under_the_source_device(tmp_path):
 def test_device_slug_names_cards_simply():
   assert results_io.device_slug("NVIDIA H100 80GB HBM3") == "nvidia-h100"
   assert results_io.device_slug("NVIDIA H200") == "nvidia-h200"
+
+
+def test_solver_caps_rejects_bad_caps_and_unknown_envs_before_compiling(tmp_path):
+  from benchmarks import solver_caps
+
+  with pytest.raises(SystemExit):
+    solver_caps.main(["--caps", "0/4", "--out", str(tmp_path / "c.json")])
+  with pytest.raises(ValueError, match="unknown task"):
+    solver_caps.main(["--envs", "hopper-sped", "--out", str(tmp_path / "c.json")])
+
+
+@pytest.mark.slow
+def test_solver_caps_leave_a_contact_free_robot_unchanged(tmp_path):
+  """Swimmer has no contacts, so no constraint rows: every cap gives the reference's step exactly."""
+  from benchmarks import solver_caps
+
+  out = tmp_path / "c.json"
+  assert solver_caps.main(["--envs", "swimmer-speed", "--caps", "1/4", "--num-envs", "2", "--steps", "3",
+                           "--out", str(out)]) == 0
+  (row,) = json.loads(out.read_text())["rows"]
+  assert row["states"] == 6 and row["max"] == 0.0
