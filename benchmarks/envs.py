@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import fcntl
+import os
 import sys
 import time
 
@@ -38,8 +39,9 @@ def exclusive(lock_path: str | None):
       fcntl.flock(handle, fcntl.LOCK_UN)
 
 
-def measure(name: str, num_envs: int, num_steps: int, repeats: int = 2, lock_path: str | None = None,
-            overrides: dict | None = None, full_forward_reset: bool = False) -> dict:
+def prepare(name: str, num_envs: int, num_steps: int, overrides: dict | None = None,
+            full_forward_reset: bool = False) -> dict:
+  """Builds and compiles one (task, width) program: the timed part is `time_prepared`'s."""
   from focops_jax.envs import make_env  # the MJX tasks plus any registered extra env (probe envs)
 
   env = make_env(name, **(overrides or {}))
@@ -61,6 +63,15 @@ def measure(name: str, num_envs: int, num_steps: int, repeats: int = 2, lock_pat
   t0 = time.perf_counter()
   compiled = jax.jit(rollout).lower(state).compile()
   compile_s = time.perf_counter() - t0
+  row = dict(kind="env_only", env=name, num_envs=num_envs, num_runs=1, unroll_length=num_steps,
+             batch_size=num_envs * num_steps, compile_s=compile_s,
+             **({"env_overrides": overrides} if overrides else {}),
+             **({"tag": "full_forward_reset"} if full_forward_reset else {}))
+  return dict(compiled=compiled, state=state, row=row)
+
+
+def time_prepared(prepared: dict, repeats: int = 2, lock_path: str | None = None) -> dict:
+  compiled, state, row = prepared["compiled"], prepared["state"], dict(prepared["row"])
   with exclusive(lock_path):
     state, _ = compiled(state)  # warm-up
     jax.block_until_ready(state)
@@ -70,11 +81,28 @@ def measure(name: str, num_envs: int, num_steps: int, repeats: int = 2, lock_pat
       state, episodes = compiled(state)
       jax.block_until_ready(state)
       best = min(best, time.perf_counter() - t0)
-  return dict(kind="env_only", env=name, num_envs=num_envs, num_runs=1, unroll_length=num_steps,
-              batch_size=num_envs * num_steps, steps_per_sec=num_envs * num_steps / best,
-              compile_s=compile_s, run_s=best, episodes_ended=int(episodes),
-              **({"env_overrides": overrides} if overrides else {}),
-              **({"tag": "full_forward_reset"} if full_forward_reset else {}))
+  return dict(row, steps_per_sec=row["batch_size"] / best, run_s=best, episodes_ended=int(episodes))
+
+
+def measure(name: str, num_envs: int, num_steps: int, repeats: int = 2, lock_path: str | None = None,
+            overrides: dict | None = None, full_forward_reset: bool = False) -> dict:
+  return time_prepared(prepare(name, num_envs, num_steps, overrides, full_forward_reset), repeats, lock_path)
+
+
+def wait_at_barrier(spec: str, timeout_s: float) -> bool:
+  """`DIR:N`: mark this process ready in DIR and wait until N processes are (True), or until timeout_s."""
+  folder, _, count = spec.rpartition(":")
+  if not folder or not count.isdigit() or int(count) < 1:
+    raise ValueError(f"--barrier takes DIR:N with N >= 1, got {spec!r}")
+  os.makedirs(folder, exist_ok=True)
+  with open(os.path.join(folder, f"{os.getpid()}.ready"), "w"):
+    pass
+  deadline = time.monotonic() + timeout_s
+  while time.monotonic() < deadline:
+    if sum(f.endswith(".ready") for f in os.listdir(folder)) >= int(count):
+      return True
+    time.sleep(0.5)
+  return False
 
 
 def main(argv=None) -> int:
@@ -90,6 +118,10 @@ def main(argv=None) -> int:
   parser.add_argument("--tag", default=None, help="a label kept in each row (e.g. the XLA flags of an A/B)")
   parser.add_argument("--full-forward-reset", action="store_true",
                       help="auto-resets run the full mjx.forward (the A/B of the light reset; rows tagged)")
+  parser.add_argument("--barrier", default=None, metavar="DIR:N",
+                      help="compile every program first, then wait until N processes have done so (files in DIR)"
+                           " before timing: the timed sections then share the host with no compile")
+  parser.add_argument("--barrier-timeout", type=float, default=900.0, help="seconds to wait at the barrier")
   parser.add_argument("--override", nargs="*", default=[], help="task config overrides, NAME=VALUE (in the row)")
   args = parser.parse_args(argv)
   from benchmarks.profile_iteration import _parse_overrides
@@ -101,17 +133,21 @@ def main(argv=None) -> int:
   out = args.out or results_io.default_results_path()
   print(f"device: {results_io.device_name()}  steps/scan: {num_steps}  -> {out}", flush=True)
   print(f"{'task':<18}{'num_envs':>9}{'steps/s':>14}{'compile s':>11}", flush=True)
-  rows = []
-  for name in names:
-    for width in widths:
-      row = measure(name, width, num_steps, repeats=args.repeats, lock_path=args.lock, overrides=overrides,
-                    full_forward_reset=args.full_forward_reset)
-      if args.tag:
-        row["tag"] = args.tag
-      rows.append(row)
-      print(f"{name:<18}{width:>9}{row['steps_per_sec']:>14,.0f}{row['compile_s']:>11.1f}", flush=True)
-      with exclusive(args.lock):  # parallel processes share one results file
-        results_io.merge_rows(out, [row])  # after each row: a killed run keeps what it measured
+  settings = [(name, width) for name in names for width in widths]
+  build = lambda name, width: prepare(name, width, num_steps, overrides, args.full_forward_reset)
+  quiet = None
+  if args.barrier:  # compile everything first; time only once every sibling process has compiled too
+    prepared = [build(name, width) for name, width in settings]
+    quiet = wait_at_barrier(args.barrier, args.barrier_timeout)
+  for i, (name, width) in enumerate(settings):
+    row = time_prepared(prepared[i] if args.barrier else build(name, width), args.repeats, args.lock)
+    if args.tag:
+      row["tag"] = args.tag
+    if quiet is not None:
+      row["quiet"] = quiet  # False: the barrier timed out, so other processes may still have been compiling
+    print(f"{name:<18}{width:>9}{row['steps_per_sec']:>14,.0f}{row['compile_s']:>11.1f}", flush=True)
+    with exclusive(args.lock):  # parallel processes share one results file
+      results_io.merge_rows(out, [row])  # after each row: a killed run keeps what it measured
   return 0
 
 

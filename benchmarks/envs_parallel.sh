@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Env-only benchmark of every task, one process per task: the compiles run in parallel on the host's
-# cores while a file lock keeps the timed sections from ever sharing the accelerator.
+# cores, then (after a barrier) a file lock times one process at a time, with no compile running.
 #   benchmarks/envs_parallel.sh [LOGDIR] [-- extra args for benchmarks.envs, e.g. --widths 1 1024 --steps 200]
 set -uo pipefail
 logdir=${1:-/tmp/env-bench-logs}; shift || true
@@ -11,9 +11,13 @@ export XLA_PYTHON_CLIENT_PREALLOCATE=false  # several processes share the accele
 # the marked line only: an import may print to stdout, even after Python's own output (mujoco: "Failed to
 # import mujoco_warp ...")
 tasks=$(python3 -c "import envs_mjx; print('TASKS:', ' '.join(envs_mjx.names()))" 2>/dev/null | sed -n 's/^TASKS: //p')
+# Every process compiles all its programs, then waits at the barrier until all have: timing starts only once
+# no compile is left to load the host (MJX at these widths is bound by launch latency, which host load slows).
+barrier=$(mktemp -d)
+n=$(echo $tasks | wc -w)
 pids=()
 for task in $tasks; do
-  python3 -m benchmarks.envs --envs "$task" --lock "$lock" "$@" > "$logdir/$task.log" 2>&1 &
+  python3 -m benchmarks.envs --envs "$task" --lock "$lock" --barrier "$barrier:$n" "$@" > "$logdir/$task.log" 2>&1 &
   pids+=($!)
 done
 rc=0

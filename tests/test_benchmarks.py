@@ -93,3 +93,25 @@ def test_solver_caps_leave_a_contact_free_robot_unchanged(tmp_path):
                            "--out", str(out)]) == 0
   (row,) = json.loads(out.read_text())["rows"]
   assert row["states"] == 6 and row["max"] == 0.0
+
+
+def test_barrier_waits_for_every_process_and_gives_up_at_its_timeout(tmp_path):
+  from benchmarks import envs as env_bench
+
+  assert env_bench.wait_at_barrier(f"{tmp_path / 'one'}:1", timeout_s=5.0)
+  assert not env_bench.wait_at_barrier(f"{tmp_path / 'two'}:2", timeout_s=0.2)  # the other never came
+  with pytest.raises(ValueError, match="DIR:N"):
+    env_bench.wait_at_barrier(str(tmp_path), timeout_s=0.1)
+
+
+def test_env_benchmark_compiles_first_under_a_barrier(tmp_path):
+  from benchmarks import envs as env_bench
+  from focops_jax import probe_envs  # noqa: F401  (registers probe-speed)
+
+  out = tmp_path / "envs.json"
+  argv = ["--envs", "probe-speed", "--widths", "2", "4", "--steps", "5", "--barrier", f"{tmp_path / 'b'}:1",
+          "--tag", "ab", "--out", str(out)]
+  assert env_bench.main(argv) == 0
+  rows = json.loads(out.read_text())["rows"]
+  assert sorted(r["num_envs"] for r in rows) == [2, 4]
+  assert all(r["quiet"] and r["tag"] == "ab" and r["steps_per_sec"] > 0 for r in rows)

@@ -44,9 +44,10 @@ def _rollout(name: str, full_forward: bool):
 
 
 @pytest.mark.parametrize("name", [
-    "hopper-speed", "ant-speed",
+    "hopper-speed",  # the others compile 1-3 min each on 2 cores: -m slow (all passed when the reset landed)
     *[pytest.param(n, marks=pytest.mark.slow) for n in
-      ("walker2d-speed", "halfcheetah-speed", "swimmer-speed", "ant-circle", "humanoid-speed", "humanoid-circle")],
+      ("ant-speed", "walker2d-speed", "halfcheetah-speed", "swimmer-speed", "ant-circle", "humanoid-speed",
+       "humanoid-circle")],
 ])
 def test_light_reset_is_bit_identical_to_a_full_forward(name):
   light_reset, light = _rollout(name, full_forward=False)
