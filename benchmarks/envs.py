@@ -141,8 +141,8 @@ def main(argv=None) -> int:
     quiet = wait_at_barrier(args.barrier, args.barrier_timeout)
   for i, (name, width) in enumerate(settings):
     row = time_prepared(prepared[i] if args.barrier else build(name, width), args.repeats, args.lock)
-    if args.tag:
-      row["tag"] = args.tag
+    if args.tag:  # beside prepare's own tag, so a full-forward A/B under other flags stays its own row
+      row["tag"] = "+".join(filter(None, (row.get("tag"), args.tag)))
     if quiet is not None:
       row["quiet"] = quiet  # False: the barrier timed out, so other processes may still have been compiling
     print(f"{name:<18}{width:>9}{row['steps_per_sec']:>14,.0f}{row['compile_s']:>11.1f}", flush=True)

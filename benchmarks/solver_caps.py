@@ -43,7 +43,7 @@ def _one_step(name: str, caps: tuple[int, int]):
                                                                        qacc_warmstart=warmstart))
     return env.step(placed, action).obs
 
-  return env, jax.jit(jax.vmap(step))
+  return jax.jit(jax.vmap(step))
 
 
 def sample_states(name: str, num_envs: int, num_steps: int, seed: int = 0):
@@ -65,11 +65,11 @@ def sample_states(name: str, num_envs: int, num_steps: int, seed: int = 0):
 
 def measure(name: str, caps_list: list[tuple[int, int]], num_envs: int, num_steps: int) -> list[dict]:
   qpos, qvel, warm, template, actions = sample_states(name, num_envs, num_steps)
-  _, reference_step = _one_step(name, REFERENCE)
+  reference_step = _one_step(name, REFERENCE)
   reference = np.asarray(reference_step(template, qpos, qvel, warm, actions), np.float64)
   rows = []
   for caps in caps_list:
-    _, capped_step = _one_step(name, caps)
+    capped_step = _one_step(name, caps)
     obs = np.asarray(capped_step(template, qpos, qvel, warm, actions), np.float64)
     deviation = np.max(np.abs(obs - reference) / (1.0 + np.abs(reference)), axis=1)
     finite = np.isfinite(deviation)
@@ -104,7 +104,8 @@ def main(argv=None) -> int:
   except (OSError, ValueError, KeyError):
     pass
   key = lambda r: (r["env"], r["solver_iterations"], r["ls_iterations"])
-  keep = [r for r in previous if key(r) not in {key(r) for r in rows}]
+  measured = {key(r) for r in rows}
+  keep = [r for r in previous if key(r) not in measured]
   results_io.write_atomic(args.out, json.dumps(dict(device=results_io.device_name(), commit=results_io.git_commit(),
                                                     versions=results_io.versions(), rows=keep + rows), indent=1) + "\n")
   return 0

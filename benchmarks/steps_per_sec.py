@@ -91,7 +91,6 @@ def measure_brax_ppo(s: Setting, iterations: int, lock_path: str | None = None) 
 
   env = envs_mjx.make(s.env, wrap=False)  # brax wraps the bare task with its own episode/auto-reset wrappers
   sps: list[float] = []
-  lock = contextlib.ExitStack()
 
   def progress(step, metrics):
     if "training/sps" in metrics:
@@ -100,14 +99,14 @@ def measure_brax_ppo(s: Setting, iterations: int, lock_path: str | None = None) 
         lock.enter_context(env_bench.exclusive(lock_path))
 
   t0 = time.perf_counter()
-  # 4 training epochs of `iterations` iterations each (num_evals - 1 = 4): brax compiles its training epoch
-  # twice (the first call changes weak types / shardings), so only the epochs after the second are steady.
-  ppo.train(environment=env, num_timesteps=4 * iterations * s.batch_size, num_evals=5, num_envs=s.num_envs,
-            episode_length=1000, unroll_length=s.unroll_length, batch_size=s.num_envs // s.num_minibatches,
-            num_minibatches=s.num_minibatches, num_updates_per_batch=s.num_epochs, learning_rate=3e-4,
-            entropy_cost=0.0, discounting=0.99, normalize_observations=True, num_eval_envs=16, seed=0,
-            progress_fn=progress)
-  lock.close()
+  with contextlib.ExitStack() as lock:  # entered by `progress` once the compiles are done
+    # 4 training epochs of `iterations` iterations each (num_evals - 1 = 4): brax compiles its training epoch
+    # twice (the first call changes weak types / shardings), so only the epochs after the second are steady.
+    ppo.train(environment=env, num_timesteps=4 * iterations * s.batch_size, num_evals=5, num_envs=s.num_envs,
+              episode_length=1000, unroll_length=s.unroll_length, batch_size=s.num_envs // s.num_minibatches,
+              num_minibatches=s.num_minibatches, num_updates_per_batch=s.num_epochs, learning_rate=3e-4,
+              entropy_cost=0.0, discounting=0.99, normalize_observations=True, num_eval_envs=16, seed=0,
+              progress_fn=progress)
   total = time.perf_counter() - t0
   # The last epoch is steady state (its first two include the compiles); every epoch's value is kept.
   return _row("brax_ppo", s, sps[-1], compile_s=float("nan"), iterations=iterations, total_s_incl_compile=total,

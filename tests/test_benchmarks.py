@@ -115,3 +115,14 @@ def test_env_benchmark_compiles_first_under_a_barrier(tmp_path):
   rows = json.loads(out.read_text())["rows"]
   assert sorted(r["num_envs"] for r in rows) == [2, 4]
   assert all(r["quiet"] and r["tag"] == "ab" and r["steps_per_sec"] > 0 for r in rows)
+
+
+def test_a_full_forward_reset_ab_keeps_its_tag_beside_the_callers(tmp_path):
+  from benchmarks import envs as env_bench
+  from focops_jax import probe_envs  # noqa: F401  (registers probe-speed)
+
+  out = tmp_path / "envs.json"
+  argv = ["--envs", "probe-speed", "--widths", "2", "--steps", "5", "--tag", "cmdbuf", "--out", str(out)]
+  assert env_bench.main(argv) == 0 and env_bench.main(argv + ["--full-forward-reset"]) == 0
+  tags = sorted(r["tag"] for r in json.loads(out.read_text())["rows"])
+  assert tags == ["cmdbuf", "full_forward_reset+cmdbuf"]  # two rows, not one overwriting the other
