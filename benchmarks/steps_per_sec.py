@@ -138,6 +138,8 @@ def main(argv=None) -> int:
   parser.add_argument("--runs", type=int, nargs="*", default=None, help="vmapped run counts (default: the suite's)")
   parser.add_argument("--lock", default=None,
                       help="file lock serialising the timed sections of parallel benchmark processes")
+  parser.add_argument("--tag", default=None,
+                      help="a label kept in each row, which makes it a row of its own (e.g. the XLA flags of an A/B)")
   args = parser.parse_args(argv)
   cfg = suite(args.suite or ("cpu" if jax.devices()[0].platform == "cpu" else "gpu"))
   from focops_jax import probe_envs  # noqa: F401  (registers probe-* envs, used by the smoke suite)
@@ -146,6 +148,8 @@ def main(argv=None) -> int:
   print(f"device: {results_io.device_name()} -> {out}", flush=True)
 
   def record(row: dict) -> None:
+    if args.tag:
+      row["tag"] = args.tag
     with env_bench.exclusive(args.lock):  # after each row (a killed run keeps what it measured); shared file
       results_io.merge_rows(out, [row])
     print(f"{row['kind']:<9} {row['env']:<14} envs {row['num_envs']:>6} runs {row['num_runs']:>4} "

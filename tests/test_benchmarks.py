@@ -31,6 +31,10 @@ def test_widths_runs_and_skip_pick_the_rows_under_a_lock(tmp_path):
   assert steps_per_sec.main(argv) == 0
   rows = json.loads(out.read_text())["rows"]
   assert [(r["kind"], r["num_envs"]) for r in rows] == [("env_only", 4)]
+  # a tagged rerun (e.g. under other XLA flags) is a row of its own beside the untagged one
+  assert steps_per_sec.main(argv + ["--tag", "cmdbuf"]) == 0
+  rows = json.loads(out.read_text())["rows"]
+  assert sorted(str(r.get("tag")) for r in rows) == ["None", "cmdbuf"]
 
 
 def test_merge_rows_replaces_rows_with_the_same_key(tmp_path):
