@@ -33,7 +33,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from experiments import paper_values
-from focops_jax import outputs
+from focops_jax import compile_cache, outputs
 from focops_jax.plotting import save_figure
 from focops_jax.stats import bootstrap_mean_ci
 
@@ -461,6 +461,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"experiments.paper {args.study}: error: {error}", file=sys.stderr)
     return 2
   if not args.build_only:
+    compile_cache.enable()  # a study run again after a kill loads its sweeps' programs instead of compiling
     run_specs(needed, args.out, scale)
   if args.study == "thresholds":
     build_thresholds(args.out, envs, write_registry=args.write_registry)

@@ -18,7 +18,7 @@ from typing import Any, Optional
 
 import tyro
 
-from focops_jax import presets
+from focops_jax import compile_cache, presets
 from focops_jax.config import TrainConfig, paper_config
 
 # Every TrainConfig field except `env` becomes an optional flag; unset flags keep the preset's or the config
@@ -424,6 +424,7 @@ def main(argv: list[str] | None = None) -> int:
   except ValueError as error:
     print(f"focops {argv[0]}: error: {error}", file=sys.stderr)
     return EXIT_BAD_INPUT
+  compile_cache.enable()  # a rerun or a --resume of the same settings loads its programs instead of compiling
   return command(args)
 
 
