@@ -138,10 +138,19 @@ def main(argv=None) -> int:
   parser.add_argument("--runs", type=int, nargs="*", default=None, help="vmapped run counts (default: the suite's)")
   parser.add_argument("--lock", default=None,
                       help="file lock serialising the timed sections of parallel benchmark processes")
+  parser.add_argument("--env-steps", type=int, default=None, help="steps per env-only scan (default: the suite's)")
+  parser.add_argument("--iterations", type=int, default=None,
+                      help="timed training iterations of FOCOPS and of each brax PPO epoch (default: the suite's)")
   parser.add_argument("--tag", default=None,
                       help="a label kept in each row, which makes it a row of its own (e.g. the XLA flags of an A/B)")
   args = parser.parse_args(argv)
   cfg = suite(args.suite or ("cpu" if jax.devices()[0].platform == "cpu" else "gpu"))
+  for flag, key in (("env_steps", "env_steps"), ("iterations", "iterations")):
+    value = getattr(args, flag)
+    if value is not None:
+      if value < 1:
+        parser.error(f"--{flag.replace('_', '-')} must be >= 1")
+      cfg[key] = value
   from focops_jax import probe_envs  # noqa: F401  (registers probe-* envs, used by the smoke suite)
   env = args.env or cfg["env"]
   out = args.out or results_io.default_results_path()

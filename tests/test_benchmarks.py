@@ -27,10 +27,10 @@ def test_smoke_suite_writes_rows_with_the_documented_fields(tmp_path):
 def test_widths_runs_and_skip_pick_the_rows_under_a_lock(tmp_path):
   out = tmp_path / "bench.json"
   argv = ["--suite", "smoke", "--widths", "4", "--runs", "--skip", "focops", "--lock", str(tmp_path / "lock"),
-          "--out", str(out)]
+          "--env-steps", "7", "--out", str(out)]
   assert steps_per_sec.main(argv) == 0
   rows = json.loads(out.read_text())["rows"]
-  assert [(r["kind"], r["num_envs"]) for r in rows] == [("env_only", 4)]
+  assert [(r["kind"], r["num_envs"], r["unroll_length"]) for r in rows] == [("env_only", 4, 7)]
   # a tagged rerun (e.g. under other XLA flags) is a row of its own beside the untagged one
   assert steps_per_sec.main(argv + ["--tag", "cmdbuf"]) == 0
   rows = json.loads(out.read_text())["rows"]
