@@ -40,13 +40,15 @@ def exclusive(lock_path: str | None):
 
 
 def prepare(name: str, num_envs: int, num_steps: int, overrides: dict | None = None,
-            full_forward_reset: bool = False) -> dict:
+            full_forward_reset: bool = False, newton_loop: str | None = None) -> dict:
   """Builds and compiles one (task, width) program: the timed part is `time_prepared`'s."""
   from focops_jax.envs import make_env  # the MJX tasks plus any registered extra env (probe envs)
 
   env = make_env(name, **(overrides or {}))
   if full_forward_reset:  # A/B: the auto-reset runs brax's full mjx.forward (see SafeMjxEnv.pipeline_init)
     env.unwrapped.full_forward_on_reset = True
+  if newton_loop is not None:  # A/B: MJX's Newton while_loop as a fixed-length scan (SafeMjxEnv.newton_loop)
+    env.unwrapped.newton_loop = newton_loop
   keys = jax.random.split(jax.random.key(0), num_envs)
   actions = jax.random.uniform(jax.random.key(1), (num_envs, env.action_size), minval=-1.0, maxval=1.0)
   step = jax.vmap(env.step)
@@ -63,10 +65,12 @@ def prepare(name: str, num_envs: int, num_steps: int, overrides: dict | None = N
   t0 = time.perf_counter()
   compiled = jax.jit(rollout).lower(state).compile()
   compile_s = time.perf_counter() - t0
+  tag = "+".join(t for t, on in (("full_forward_reset", full_forward_reset),
+                                   (f"newton_{newton_loop}", newton_loop not in (None, "while"))) if on)
   row = dict(kind="env_only", env=name, num_envs=num_envs, num_runs=1, unroll_length=num_steps,
              batch_size=num_envs * num_steps, compile_s=compile_s,
              **({"env_overrides": overrides} if overrides else {}),
-             **({"tag": "full_forward_reset"} if full_forward_reset else {}))
+             **({"tag": tag} if tag else {}))
   return dict(compiled=compiled, state=state, row=row)
 
 
@@ -85,8 +89,9 @@ def time_prepared(prepared: dict, repeats: int = 2, lock_path: str | None = None
 
 
 def measure(name: str, num_envs: int, num_steps: int, repeats: int = 2, lock_path: str | None = None,
-            overrides: dict | None = None, full_forward_reset: bool = False) -> dict:
-  return time_prepared(prepare(name, num_envs, num_steps, overrides, full_forward_reset), repeats, lock_path)
+            overrides: dict | None = None, full_forward_reset: bool = False, newton_loop: str | None = None) -> dict:
+  return time_prepared(prepare(name, num_envs, num_steps, overrides, full_forward_reset, newton_loop), repeats,
+                       lock_path)
 
 
 def wait_at_barrier(spec: str, timeout_s: float) -> bool:
@@ -118,6 +123,8 @@ def main(argv=None) -> int:
   parser.add_argument("--tag", default=None, help="a label kept in each row (e.g. the XLA flags of an A/B)")
   parser.add_argument("--full-forward-reset", action="store_true",
                       help="auto-resets run the full mjx.forward (the A/B of the light reset; rows tagged)")
+  parser.add_argument("--newton-loop", choices=("while", "scan"), default=None,
+                      help="MJX's Newton solve as its while_loop or as a fixed-length scan (rows tagged newton_scan)")
   parser.add_argument("--barrier", default=None, metavar="DIR:N",
                       help="compile every program first, then wait until N processes have done so (files in DIR)"
                            " before timing: the timed sections then share the host with no compile")
@@ -134,7 +141,7 @@ def main(argv=None) -> int:
   print(f"device: {results_io.device_name()}  steps/scan: {num_steps}  -> {out}", flush=True)
   print(f"{'task':<18}{'num_envs':>9}{'steps/s':>14}{'compile s':>11}", flush=True)
   settings = [(name, width) for name in names for width in widths]
-  build = lambda name, width: prepare(name, width, num_steps, overrides, args.full_forward_reset)
+  build = lambda name, width: prepare(name, width, num_steps, overrides, args.full_forward_reset, args.newton_loop)
   quiet = None
   if args.barrier:  # compile everything first; time only once every sibling process has compiled too
     prepared = [build(name, width) for name, width in settings]

@@ -141,6 +141,9 @@ def main(argv=None) -> int:
   parser.add_argument("--env-steps", type=int, default=None, help="steps per env-only scan (default: the suite's)")
   parser.add_argument("--iterations", type=int, default=None,
                       help="timed training iterations of FOCOPS and of each brax PPO epoch (default: the suite's)")
+  parser.add_argument("--newton-loop", choices=("while", "scan"), default=None,
+                      help="every MJX task of this process solves with MJX's Newton while_loop or a fixed-length "
+                           "scan (SafeMjxEnv.newton_loop; rows tagged newton_scan)")
   parser.add_argument("--tag", default=None,
                       help="a label kept in each row, which makes it a row of its own (e.g. the XLA flags of an A/B)")
   args = parser.parse_args(argv)
@@ -156,9 +159,15 @@ def main(argv=None) -> int:
   out = args.out or results_io.default_results_path()
   print(f"device: {results_io.device_name()} -> {out}", flush=True)
 
+  if args.newton_loop is not None:
+    from envs_mjx.base import SafeMjxEnv
+    SafeMjxEnv.newton_loop = args.newton_loop  # process-wide: env-only, FOCOPS and brax PPO alike
+  tag = "+".join(filter(None, (f"newton_{args.newton_loop}" if args.newton_loop not in (None, "while") else None,
+                               args.tag)))
+
   def record(row: dict) -> None:
-    if args.tag:
-      row["tag"] = args.tag
+    if tag:
+      row["tag"] = "+".join(filter(None, (row.get("tag"), tag)))
     with env_bench.exclusive(args.lock):  # after each row (a killed run keeps what it measured); shared file
       results_io.merge_rows(out, [row])
     print(f"{row['kind']:<9} {row['env']:<14} envs {row['num_envs']:>6} runs {row['num_runs']:>4} "

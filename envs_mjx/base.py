@@ -7,6 +7,7 @@ episode statistics and auto-reset (`envs_mjx.wrappers.SafeEpisodeWrapper`).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 from typing import Any, ClassVar
@@ -21,6 +22,38 @@ from brax.mjx import pipeline as brax_mjx_pipeline
 from mujoco import mjx
 
 COST_MODES = ("paper", "safety_gymnasium")
+NEWTON_LOOPS = ("while", "scan")
+
+
+@contextlib.contextmanager
+def newton_loop_as_scan(max_iterations: int):
+  """While tracing inside it, MJX's Newton loop (`solver.solve`'s `jax.lax.while_loop`, the only while loop
+  in MJX) becomes `solver._while_loop_scan(cond, body, init, max_iterations)`: a scan of `max_iterations`
+  steps that runs the body while `cond` holds and then passes the state through. The loop's own condition
+  stops it at `opt.iterations`, so `max_iterations = opt.iterations` keeps every iteration it would run."""
+  from mujoco.mjx._src import solver
+
+  real_jax = solver.jax
+
+  class _Lax:
+    def __getattr__(self, name):
+      return getattr(real_jax.lax, name)
+
+    @staticmethod
+    def while_loop(cond_fun, body_fun, init_val):
+      return solver._while_loop_scan(cond_fun, body_fun, init_val, max_iterations)
+
+  class _Jax:
+    lax = _Lax()
+
+    def __getattr__(self, name):
+      return getattr(real_jax, name)
+
+  solver.jax = _Jax()
+  try:
+    yield
+  finally:
+    solver.jax = real_jax
 
 
 def gymnasium_asset(filename: str) -> str:
@@ -105,6 +138,11 @@ class SafeMjxEnv(PipelineEnv):
   # False: resets skip the collision and constraint solve of `mjx.forward` (see `pipeline_init`). True
   # restores brax's full forward; tests compare the two.
   full_forward_on_reset: ClassVar[bool] = False
+  # "while": MJX's Newton solve as MJX writes it, a `while_loop` (on a GPU its data-dependent predicate is
+  # read back by the host at every iteration). "scan": the same iterations as a fixed-length scan whose
+  # body is skipped once converged (MJX's own `_while_loop_scan`, as its line search uses), so the device
+  # never waits for the host; same arithmetic (tests/test_reset_forward.py), at most `opt.iterations` trips.
+  newton_loop: ClassVar[str] = "while"
 
   def __init__(self, config: TaskConfig, mj_model: mujoco.MjModel, **kwargs: Any):
     if not isinstance(config, self.config_class):
@@ -143,6 +181,14 @@ class SafeMjxEnv(PipelineEnv):
     contact = data._impl.contact if hasattr(data._impl, "contact") else data.contact
     fields = dict(data.__dict__, contact=brax_mjx_pipeline._reformat_contact(self.sys, contact))
     return brax_mjx_pipeline.State(q=data.qpos, qd=data.qvel, x=x, xd=xd, **fields)
+
+  def pipeline_step(self, pipeline_state: Any, action: jax.Array) -> Any:
+    if self.newton_loop not in NEWTON_LOOPS:
+      raise ValueError(f"newton_loop must be one of {NEWTON_LOOPS}, got {self.newton_loop!r}")
+    if self.newton_loop == "while" or self.mj_model.opt.iterations == 1:  # 1: MJX has no loop to replace
+      return super().pipeline_step(pipeline_state, action)
+    with newton_loop_as_scan(int(self.mj_model.opt.iterations)):  # active while the step is traced
+      return super().pipeline_step(pipeline_state, action)
 
   @property
   def cost_threshold(self) -> float:

@@ -128,5 +128,7 @@ def test_a_full_forward_reset_ab_keeps_its_tag_beside_the_callers(tmp_path):
   out = tmp_path / "envs.json"
   argv = ["--envs", "probe-speed", "--widths", "2", "--steps", "5", "--tag", "cmdbuf", "--out", str(out)]
   assert env_bench.main(argv) == 0 and env_bench.main(argv + ["--full-forward-reset"]) == 0
+  assert env_bench.main(argv + ["--newton-loop", "scan"]) == 0
   tags = sorted(r["tag"] for r in json.loads(out.read_text())["rows"])
-  assert tags == ["cmdbuf", "full_forward_reset+cmdbuf"]  # two rows, not one overwriting the other
+  # separate rows, not one overwriting another
+  assert tags == ["cmdbuf", "full_forward_reset+cmdbuf", "newton_scan+cmdbuf"]

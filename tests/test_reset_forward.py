@@ -1,12 +1,15 @@
-"""Resets skip mjx.forward's contacts and constraint solve (SafeMjxEnv.pipeline_init): nothing changes.
+"""The speed-only options of SafeMjxEnv change nothing: resets skip mjx.forward's contacts and constraint
+solve (`pipeline_init`), and the Newton solve may run as a fixed-length scan (`newton_loop = "scan"`).
 
-Each task runs the same wrapped rollout twice, once with the light reset and once with brax's full
-`mjx.forward`, with a 4-step time limit so that most steps of the rollout auto-reset some env. Every
-observation, reward, cost, done flag and metric must be bit-identical, and so must every field of the reset
-state that the light reset computes and that a reader of the state might use.
+Each task runs the same wrapped rollout twice, once each way, with a 4-step time limit so that most steps
+of the rollout auto-reset some env. Every observation, reward, cost, done flag and metric must be
+bit-identical, and so must every field of the reset state that the light reset computes and that a reader
+of the state might use.
 """
 
 from __future__ import annotations
+
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -20,9 +23,11 @@ RESET_FIELDS = ("qpos", "qvel", "xpos", "xquat", "xipos", "ximat", "subtree_com"
                 "qfrc_actuator", "qacc_warmstart", "act", "ctrl", "time")
 
 
-def _rollout(name: str, full_forward: bool):
+@functools.lru_cache(maxsize=None)  # the light-reset, while-loop rollout serves both tests
+def _rollout(name: str, full_forward: bool, newton_loop: str = "while"):
   env = envs_mjx.make(name, episode_length=EPISODE_LENGTH)
-  env.unwrapped.full_forward_on_reset = full_forward  # instance attribute: this env only
+  env.unwrapped.full_forward_on_reset = full_forward  # instance attributes: this env only
+  env.unwrapped.newton_loop = newton_loop
   keys = jax.random.split(jax.random.key(0), BATCH)
   actions = jax.random.uniform(jax.random.key(1), (STEPS, BATCH, env.action_size), minval=-1.0, maxval=1.0)
 
@@ -65,3 +70,23 @@ def test_light_reset_leaves_contact_fields_as_make_data_does():
   data = state.pipeline_state
   assert np.all(np.asarray(data.qfrc_constraint) == 0.0)  # no solve ran
   assert np.all(np.isfinite(np.asarray(state.obs)))
+
+
+@pytest.mark.parametrize("name", ["hopper-speed", pytest.param("ant-speed", marks=pytest.mark.slow)])
+def test_newton_loop_as_a_scan_is_bit_identical_to_the_while_loop(name):
+  _, as_while = _rollout(name, full_forward=False, newton_loop="while")
+  _, as_scan = _rollout(name, full_forward=False, newton_loop="scan")
+  for key in as_while:
+    np.testing.assert_array_equal(as_scan[key], as_while[key], err_msg=f"{name}: {key}")
+
+
+def test_newton_loop_as_a_scan_leaves_no_while_loop_and_bad_values_are_named():
+  env = envs_mjx.make("hopper-speed")
+  state = env.reset(jax.random.key(0))
+  count = lambda: str(jax.make_jaxpr(env.step)(state, jnp.zeros(env.action_size))).count("while[")
+  assert count() > 0
+  env.unwrapped.newton_loop = "scan"
+  assert count() == 0
+  env.unwrapped.newton_loop = "for"
+  with pytest.raises(ValueError, match="newton_loop must be one of"):
+    env.step(state, jnp.zeros(env.action_size))
