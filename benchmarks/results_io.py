@@ -46,6 +46,18 @@ def device_slug(name: str | None = None) -> str:
 
 
 def git_commit() -> str:
+  """The commit of the code this process runs: read once, when this module is imported, and kept, so that a
+  sweep whose checkout moves on while it runs still names the commit it started from in every file."""
+  global _COMMIT
+  if _COMMIT is None:
+    _COMMIT = _read_git_commit()
+  return _COMMIT
+
+
+_COMMIT: str | None = None
+
+
+def _read_git_commit() -> str:
   if os.environ.get("FOCOPS_GIT_COMMIT"):  # set by whoever runs an exported tree (its .git may be another's)
     return os.environ["FOCOPS_GIT_COMMIT"]
   try:
@@ -56,6 +68,9 @@ def git_commit() -> str:
     return out + ("-dirty" if dirty else "")
   except (OSError, subprocess.CalledProcessError):
     return os.environ.get("FOCOPS_GIT_COMMIT", "unknown")
+
+
+git_commit()  # now, while the checkout is the one whose code this process has loaded
 
 
 def versions() -> dict[str, str]:
@@ -131,3 +146,4 @@ if __name__ == "__main__":  # python -m benchmarks.results_io FILE...: import ot
 
   for src in sys.argv[1:]:
     print(f"{src} -> {import_results(src)}")
+

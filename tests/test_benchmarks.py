@@ -132,3 +132,10 @@ def test_a_full_forward_reset_ab_keeps_its_tag_beside_the_callers(tmp_path):
   tags = sorted(r["tag"] for r in json.loads(out.read_text())["rows"])
   # separate rows, not one overwriting another
   assert tags == ["cmdbuf", "full_forward_reset+cmdbuf", "newton_scan+cmdbuf"]
+
+
+def test_the_commit_is_read_once_per_process(monkeypatch):
+  first = results_io.git_commit()
+  assert first
+  monkeypatch.setenv("FOCOPS_GIT_COMMIT", "moved-on")  # e.g. the checkout changed during a long sweep
+  assert results_io.git_commit() == first
