@@ -111,6 +111,7 @@ def wait_at_barrier(spec: str, timeout_s: float) -> bool:
 
 
 def main(argv=None) -> int:
+  results_io.without_persistent_cache()  # compile_s is always a real compile
   parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
   parser.add_argument("--envs", nargs="*", default=None, help="task names (default: all)")
   parser.add_argument("--widths", nargs="*", type=int, default=None,

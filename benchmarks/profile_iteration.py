@@ -126,6 +126,7 @@ def _parse_overrides(items: list[str]) -> dict:
 
 
 def main(argv=None) -> int:
+  results_io.without_persistent_cache()  # compile_s is always a real compile
   parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
   parser.add_argument("--env", default="hopper-speed")
   parser.add_argument("--runs", nargs="*", type=int, default=[1, 5])

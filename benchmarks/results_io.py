@@ -73,6 +73,12 @@ def _read_git_commit() -> str:
 git_commit()  # now, while the checkout is the one whose code this process has loaded
 
 
+def without_persistent_cache() -> None:
+  """Benchmarks time real compiles: no program may come from a persistent compilation cache, even where the
+  user's JAX_COMPILATION_CACHE_DIR points at one. Call before the first compile."""
+  jax.config.update("jax_enable_compilation_cache", False)
+
+
 def versions() -> dict[str, str]:
   found = {}
   for name in PACKAGES:

@@ -128,6 +128,7 @@ def suite(name: str) -> dict[str, Any]:
 
 
 def main(argv=None) -> int:
+  results_io.without_persistent_cache()  # compile_s is always a real compile
   parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
   parser.add_argument("--suite", choices=("smoke", "cpu", "gpu"), default=None,
                       help="default: gpu on an accelerator, else cpu")

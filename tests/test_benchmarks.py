@@ -139,3 +139,11 @@ def test_the_commit_is_read_once_per_process(monkeypatch):
   assert first
   monkeypatch.setenv("FOCOPS_GIT_COMMIT", "moved-on")  # e.g. the checkout changed during a long sweep
   assert results_io.git_commit() == first
+
+
+def test_benchmarks_switch_the_persistent_compilation_cache_off(tmp_path):
+  import jax
+
+  assert steps_per_sec.main(["--suite", "smoke", "--widths", "4", "--runs", "--skip", "focops",
+                             "--out", str(tmp_path / "bench.json")]) == 0
+  assert jax.config.jax_enable_compilation_cache is False  # compile_s never comes from a cache hit
