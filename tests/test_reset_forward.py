@@ -74,7 +74,7 @@ def test_light_reset_leaves_contact_fields_as_make_data_does():
 
 @pytest.mark.parametrize("name", ["hopper-speed", pytest.param("ant-speed", marks=pytest.mark.slow)])
 def test_newton_loop_as_a_scan_is_bit_identical_to_the_while_loop(name):
-  _, as_while = _rollout(name, full_forward=False, newton_loop="while")
+  _, as_while = _rollout(name, full_forward=False)  # the light-reset test's call: the same cached rollout
   _, as_scan = _rollout(name, full_forward=False, newton_loop="scan")
   for key in as_while:
     np.testing.assert_array_equal(as_scan[key], as_while[key], err_msg=f"{name}: {key}")
