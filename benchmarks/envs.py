@@ -65,8 +65,7 @@ def prepare(name: str, num_envs: int, num_steps: int, overrides: dict | None = N
   t0 = time.perf_counter()
   compiled = jax.jit(rollout).lower(state).compile()
   compile_s = time.perf_counter() - t0
-  tag = "+".join(t for t, on in (("full_forward_reset", full_forward_reset),
-                                   (f"newton_{newton_loop}", newton_loop not in (None, "while"))) if on)
+  tag = results_io.join_tags("full_forward_reset" if full_forward_reset else None, newton_tag(newton_loop))
   row = dict(kind="env_only", env=name, num_envs=num_envs, num_runs=1, unroll_length=num_steps,
              batch_size=num_envs * num_steps, compile_s=compile_s,
              **({"env_overrides": overrides} if overrides else {}),
@@ -86,6 +85,11 @@ def time_prepared(prepared: dict, repeats: int = 2, lock_path: str | None = None
       jax.block_until_ready(state)
       best = min(best, time.perf_counter() - t0)
   return dict(row, steps_per_sec=row["batch_size"] / best, run_s=best, episodes_ended=int(episodes))
+
+
+def newton_tag(newton_loop: str | None) -> str | None:
+  """The row label of a Newton-loop A/B arm; MJX's own while loop (the default) needs none."""
+  return None if newton_loop in (None, "while") else f"newton_{newton_loop}"
 
 
 def measure(name: str, num_envs: int, num_steps: int, repeats: int = 2, lock_path: str | None = None,
@@ -150,7 +154,7 @@ def main(argv=None) -> int:
   for i, (name, width) in enumerate(settings):
     row = time_prepared(prepared[i] if args.barrier else build(name, width), args.repeats, args.lock)
     if args.tag:  # beside prepare's own tag, so a full-forward A/B under other flags stays its own row
-      row["tag"] = "+".join(filter(None, (row.get("tag"), args.tag)))
+      row["tag"] = results_io.join_tags(row.get("tag"), args.tag)
     if quiet is not None:
       row["quiet"] = quiet  # False: the barrier timed out, so other processes may still have been compiling
     print(f"{name:<18}{width:>9}{row['steps_per_sec']:>14,.0f}{row['compile_s']:>11.1f}", flush=True)

@@ -73,6 +73,11 @@ def _read_git_commit() -> str:
 git_commit()  # now, while the checkout is the one whose code this process has loaded
 
 
+def join_tags(*parts: str | None) -> str:
+  """One row tag from several labels (an A/B's own and the caller's --tag); empty parts are left out."""
+  return "+".join(part for part in parts if part)
+
+
 def without_persistent_cache() -> None:
   """Benchmarks time real compiles: no program may come from a persistent compilation cache, even where the
   user's JAX_COMPILATION_CACHE_DIR points at one. Call before the first compile."""
@@ -152,4 +157,3 @@ if __name__ == "__main__":  # python -m benchmarks.results_io FILE...: import ot
 
   for src in sys.argv[1:]:
     print(f"{src} -> {import_results(src)}")
-

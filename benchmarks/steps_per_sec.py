@@ -149,12 +149,12 @@ def main(argv=None) -> int:
                       help="a label kept in each row, which makes it a row of its own (e.g. the XLA flags of an A/B)")
   args = parser.parse_args(argv)
   cfg = suite(args.suite or ("cpu" if jax.devices()[0].platform == "cpu" else "gpu"))
-  for flag, key in (("env_steps", "env_steps"), ("iterations", "iterations")):
-    value = getattr(args, flag)
+  for name in ("env_steps", "iterations"):
+    value = getattr(args, name)
     if value is not None:
       if value < 1:
-        parser.error(f"--{flag.replace('_', '-')} must be >= 1")
-      cfg[key] = value
+        parser.error(f"--{name.replace('_', '-')} must be >= 1")
+      cfg[name] = value
   from focops_jax import probe_envs  # noqa: F401  (registers probe-* envs, used by the smoke suite)
   env = args.env or cfg["env"]
   out = args.out or results_io.default_results_path()
@@ -163,12 +163,11 @@ def main(argv=None) -> int:
   if args.newton_loop is not None:
     from envs_mjx.base import SafeMjxEnv
     SafeMjxEnv.newton_loop = args.newton_loop  # process-wide: env-only, FOCOPS and brax PPO alike
-  tag = "+".join(filter(None, (f"newton_{args.newton_loop}" if args.newton_loop not in (None, "while") else None,
-                               args.tag)))
+  tag = results_io.join_tags(env_bench.newton_tag(args.newton_loop), args.tag)
 
   def record(row: dict) -> None:
     if tag:
-      row["tag"] = "+".join(filter(None, (row.get("tag"), tag)))
+      row["tag"] = results_io.join_tags(row.get("tag"), tag)
     with env_bench.exclusive(args.lock):  # after each row (a killed run keeps what it measured); shared file
       results_io.merge_rows(out, [row])
     print(f"{row['kind']:<9} {row['env']:<14} envs {row['num_envs']:>6} runs {row['num_runs']:>4} "
