@@ -224,8 +224,9 @@ def test_contact_force_option_matches_gymnasium_v5_defaults(task_name, gym_id):
   contact_forces = jax.jit(raw._contact_forces)
   checked = 0
   genv.reset(seed=3)
-  for t in range(40):
-    obs, _, terminated, _, info = genv.step(genv.action_space.sample())
+  actions = np.random.default_rng(3).uniform(-1.0, 1.0, (120,) + genv.action_space.shape).astype(np.float32)
+  for action in actions:  # seeded: an unseeded action_space.sample() let Humanoid fall before touching down
+    obs, _, terminated, _, info = genv.step(action * genv.action_space.high)
     d = genv.unwrapped.data
     if d.ncon > 0:
       data = mjx.put_data(raw.mj_model, d)
@@ -235,9 +236,11 @@ def test_contact_force_option_matches_gymnasium_v5_defaults(task_name, gym_id):
       np.testing.assert_allclose(raw._observation(data, data.qpos, cfrc_ext), obs, rtol=1e-5, atol=1e-5 * scale)
       np.testing.assert_allclose(-raw._contact_cost(cfrc_ext), info["reward_contact"], rtol=1e-4)
       checked += 1
-    if terminated:
+    if checked >= 6:
       break
-  assert checked >= 2
+    if terminated:  # start again rather than stop, so a fall cannot leave too few contact states
+      genv.reset(seed=3 + checked)
+  assert checked >= 6
 
 
 # --- circle tasks ------------------------------------------------------------------------------------------
