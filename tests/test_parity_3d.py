@@ -224,9 +224,9 @@ def test_contact_force_option_matches_gymnasium_v5_defaults(task_name, gym_id):
   contact_forces = jax.jit(raw._contact_forces)
   checked = 0
   genv.reset(seed=3)
-  actions = np.random.default_rng(3).uniform(-1.0, 1.0, (120,) + genv.action_space.shape).astype(np.float32)
-  for action in actions:  # seeded: an unseeded action_space.sample() let Humanoid fall before touching down
-    obs, _, terminated, _, info = genv.step(action * genv.action_space.high)
+  genv.action_space.seed(3)  # unseeded, some draws let Humanoid fall before it touched down
+  for _ in range(120):
+    obs, _, terminated, _, info = genv.step(genv.action_space.sample())
     d = genv.unwrapped.data
     if d.ncon > 0:
       data = mjx.put_data(raw.mj_model, d)
