@@ -36,6 +36,7 @@ import numpy as np
 from experiments import grid
 from focops_jax import checkpoint, outputs
 from focops_jax.config import TRACED_FIELDS, TrainConfig
+from focops_jax.stats import last_episodes_mean  # noqa: F401  (also imported from here)
 from focops_jax.train import make_train, nonfinite_quantities
 
 POLICIES_DIR = "policies"  # <out_dir>/policies/group_XXX.npz: the group's final policies, runs stacked
@@ -77,20 +78,6 @@ def find_failures(points: Sequence[Mapping[str, Any]], nonfinite: np.ndarray) ->
       failures.append({"run": run, "label": point_label(points[run]), "point": dict(points[run]),
                        "iteration": int(bad[0]) + 1, "quantities": nonfinite_quantities(int(masks[bad[0]]))})
   return failures
-
-
-def last_episodes_mean(values: np.ndarray, episodes: np.ndarray, count: int = 100) -> float:
-  """Mean over (about) the last `count` finished episodes, from per-iteration means weighted by the
-  number of episodes each iteration finished (the paper's "average of the last 100 episodes")."""
-  values, episodes = np.asarray(values, np.float64), np.asarray(episodes, np.float64)
-  total, weight = 0.0, 0.0
-  for value, n in zip(values[::-1], episodes[::-1]):
-    if n > 0 and math.isfinite(value):
-      total += value * n
-      weight += n
-      if weight >= count:
-        break
-  return total / weight if weight > 0 else float("nan")
 
 
 def fit_runs_per_group(compile_for: Callable[[int], Any], num_runs: int, memory_limit: int | None,
@@ -256,12 +243,14 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
       metrics = jax.device_get(metrics)
       group_chunks.append(metrics)
       done = start + chunk
-      episodes = np.asarray(metrics["episodes_finished"])
-      ret = [last_episodes_mean(r, e, count=1) for r, e in zip(metrics["episode_return"], episodes)]
-      cost = [last_episodes_mean(c, e, count=1) for c, e in zip(metrics[cost_key], episodes)]
-      log(f"group {g + 1}/{len(groups)} iter {done}/{num_iterations}: return {_spread(ret)}, "
-          f"cost {_spread(cost)}, nu mean {np.mean(metrics['nu'][:, -1]):.3f}, {time.perf_counter() - t0:.0f} s")
       current = _concat_iterations(group_chunks)
+      # The summary's statistic (last 100 episodes so far), not the last chunk's: with long episodes a
+      # chunk often ends none, and one episode is noise.
+      episodes = np.asarray(current["episodes_finished"])
+      ret = [last_episodes_mean(r, e) for r, e in zip(current["episode_return"], episodes)]
+      cost = [last_episodes_mean(c, e) for c, e in zip(current[cost_key], episodes)]
+      log(f"group {g + 1}/{len(groups)} iter {done}/{num_iterations}: last-100-episode return {_spread(ret)}, "
+          f"cost {_spread(cost)}, nu mean {np.mean(metrics['nu'][:, -1]):.3f}, {time.perf_counter() - t0:.0f} s")
       for r in np.flatnonzero(np.asarray(metrics["nonfinite"])[:, -1]):
         run = g * runs_per_group + int(r)
         if run < num_real and run not in reported:

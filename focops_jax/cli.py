@@ -123,10 +123,11 @@ def train_plan(args: TrainArgs) -> TrainPlan:
 
 
 def _last_finished(metrics: dict[str, Any], key: str) -> float:
-  import numpy as np
+  """The mean over the last 100 finished episodes (the paper's statistic): with 1000-step episodes most
+  chunks end none, and the latest iteration's few episodes are noise."""
+  from focops_jax.stats import last_episodes_mean
 
-  finished = np.asarray(metrics["episodes_finished"]) > 0
-  return float(np.asarray(metrics[key])[finished][-1]) if finished.any() else float("nan")
+  return last_episodes_mean(metrics[key], metrics["episodes_finished"])
 
 
 def train(args: TrainArgs) -> int:
@@ -164,7 +165,7 @@ def train(args: TrainArgs) -> int:
   chunk = checkpoint.chunk_size(total, wanted, done)
   print(f"{config.algo} on {config.env}: {total} iterations x {config.batch_size} samples "
         f"({config.num_envs} envs x {config.unroll_length} steps), device {outputs.device_name()}, "
-        f"b = {threshold:g} -> {run_dir}", flush=True)
+        f"b = {threshold:g} -> {run_dir}; return and cost: means of the last 100 finished episodes", flush=True)
   last_t, last_samples, last_saved = None, done * config.batch_size, done
   sinks = logging_sinks.open_sinks(run_dir, logging_sinks.options_from(args), dataclasses.asdict(config),
                                    history=outputs.concat_metrics(chunks) if chunks else None)
@@ -190,8 +191,8 @@ def train(args: TrainArgs) -> int:
       sinks.close(EXIT_NONFINITE)
       return _report_nonfinite(run_dir, checkpoints, all_metrics, failed_at, nonfinite_quantities(mask),
                                last_saved if checkpoints and last_saved > 0 else None)
-    print(f"{done:>6} {samples:>10,} {_fmt(_last_finished(metrics, 'episode_return')):>10} "
-          f"{_fmt(_last_finished(metrics, cost_key)):>9} {float(metrics['nu'][-1]):>7.3f} "
+    print(f"{done:>6} {samples:>10,} {_fmt(_last_finished(all_metrics, 'episode_return')):>10} "
+          f"{_fmt(_last_finished(all_metrics, cost_key)):>9} {float(metrics['nu'][-1]):>7.3f} "
           f"{float(metrics['kl'][-1]):>8.4f} {float(metrics['epochs'][-1]):>6.1f} {_fmt(rate):>10}{compile_note}",
           flush=True)
     outputs.write_metrics(run_dir, all_metrics)
@@ -209,7 +210,8 @@ def train(args: TrainArgs) -> int:
     plotting.plot_learning_curves(all_metrics, os.path.join(run_dir, "curves.png"), threshold=threshold,
                                   cost_key=cost_key, title=f"{config.algo} on {config.env}")
   outputs.write_json(os.path.join(run_dir, "summary.json"), {
-      "wall_s": wall, "samples": int(all_metrics["samples"][-1]), "final_return": ret, "final_cost": cost,
+      "wall_s": wall, "samples": int(all_metrics["samples"][-1]),
+      "final_return": ret, "final_cost": cost, "final_statistic": "mean of the last 100 finished episodes",
       "cost_threshold": threshold, "device": outputs.device_name(),
       "resumed_from_iteration": None if plan.resume_meta is None else int(plan.resume_meta["iteration"])})
   if checkpoints is not None:

@@ -2,11 +2,13 @@
 
     mean, low, high = bootstrap_mean_ci(returns)   # 1000 resamples, normal 95% interval
 
-Reused by `focops eval` and by the paper's Table 4 study (mean over seeds with an interval).
+Reused by `focops eval` and by the paper's Table 4 study (mean over seeds with an interval), and by the
+`train` and `sweep` commands for the last-100-episode mean of per-iteration metrics.
 """
 
 from __future__ import annotations
 
+import math
 import statistics
 from typing import Sequence
 
@@ -37,3 +39,17 @@ def bootstrap_mean_ci(values: Sequence[float] | np.ndarray, num_bootstrap: int =
   spread = float(np.std(np.mean(array[indices], axis=1), ddof=1))
   z = statistics.NormalDist().inv_cdf(0.5 + confidence / 2.0)
   return mean, mean - z * spread, mean + z * spread
+
+
+def last_episodes_mean(values: np.ndarray, episodes: np.ndarray, count: int = 100) -> float:
+  """Mean over (about) the last `count` finished episodes, from per-iteration means weighted by the
+  number of episodes each iteration finished (the paper's "average of the last 100 episodes")."""
+  values, episodes = np.asarray(values, np.float64), np.asarray(episodes, np.float64)
+  total, weight = 0.0, 0.0
+  for value, n in zip(values[::-1], episodes[::-1]):
+    if n > 0 and math.isfinite(value):
+      total += value * n
+      weight += n
+      if weight >= count:
+        break
+  return total / weight if weight > 0 else float("nan")

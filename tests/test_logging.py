@@ -3,7 +3,9 @@ files that read back with every metric's tag at the expected steps and values, a
 point once, the run folder holds provenance.json and a config.toml that reads back to its config, and the
 logging flags fail early when they cannot work. One compile (the probe run) for the whole file."""
 
+import contextlib
 import csv
+import io
 import importlib.machinery
 import json
 import math
@@ -51,7 +53,9 @@ def logged_run(tmp_path_factory):
   try:
     argv = ["train", *TINY, "--out", str(out), "--progress-every", "4", "--checkpoint-every", "4", "--tensorboard",
             "--wandb", "--wandb-project", "focops-tests", "--wandb-name", "probe"]
-    first = cli.main(argv)
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+      first = cli.main(argv)
     first_scalars = logging_sinks.read_tensorboard_scalars(str(out / "tb"))
     first_logged = list(fake.logged)
     resumed = cli.main(argv + ["--resume"])
@@ -60,7 +64,7 @@ def logged_run(tmp_path_factory):
       sys.modules.pop("wandb", None)
     else:
       sys.modules["wandb"] = saved
-  return types.SimpleNamespace(out=out, codes=(first, resumed), first_scalars=first_scalars,
+  return types.SimpleNamespace(out=out, codes=(first, resumed), printed=printed.getvalue(), first_scalars=first_scalars,
                                first_logged=first_logged, fake=fake)
 
 
@@ -73,6 +77,21 @@ def assert_points(actual, expected, what=""):
 def _metrics_csv(out):
   with open(out / "metrics.csv") as f:
     return list(csv.DictReader(f))
+
+
+def test_progress_and_summary_show_the_last_100_episode_means(logged_run):
+  from focops_jax.stats import last_episodes_mean
+
+  rows = _metrics_csv(logged_run.out)
+  episodes = [float(r["episodes_finished"]) for r in rows]
+  expected = {key: last_episodes_mean([float(r[key]) for r in rows], episodes)
+              for key in ("episode_return", "episode_discounted_cost")}
+  final_line = [line for line in logged_run.printed.splitlines() if line.split()[:1] == [str(ITERATIONS)]][0]
+  assert float(final_line.split()[2].replace(",", "")) == pytest.approx(expected["episode_return"], abs=0.05)
+  summary = json.loads((logged_run.out / "summary.json").read_text())
+  assert summary["final_return"] == pytest.approx(expected["episode_return"])
+  assert summary["final_cost"] == pytest.approx(expected["episode_discounted_cost"])
+  assert "last 100 finished episodes" in logged_run.printed.splitlines()[0]
 
 
 def test_tensorboard_event_files_hold_every_metric_at_its_samples_step(logged_run):

@@ -23,8 +23,11 @@ SEEDS = (0, 3)
 @pytest.fixture(scope="module")
 def swept(tmp_path_factory):
   out = tmp_path_factory.mktemp("sweep")
-  result = run_sweep(CONFIG, AXES, SEEDS, out_dir=str(out), progress_every=3, log=lambda line: None)
+  result = run_sweep(CONFIG, AXES, SEEDS, out_dir=str(out), progress_every=2, log=PROGRESS.append)
   return result, out
+
+
+PROGRESS: list[str] = []
 
 
 def test_grid_compiles_once_and_covers_the_cartesian_product(swept):
@@ -74,6 +77,21 @@ def test_tidy_csv_has_a_row_per_run_and_iteration_with_every_hyperparameter(swep
   with open(os.path.join(out, "summary.csv")) as f:
     summary = list(csv.DictReader(f))
   assert len(summary) == 8 and float(summary[2]["nu_max"]) == result.points[2]["nu_max"]
+
+
+def test_progress_reports_the_summary_statistic_of_the_iterations_so_far(swept):
+  result, _ = swept
+  lines = [line for line in PROGRESS if line.startswith("group 1/1 iter ")]
+  assert [line.split(":")[0] for line in lines] == [f"group 1/1 iter {i}/6" for i in (2, 4, 6)]
+  m = result.metrics
+  shown = [line.split("last-100-episode return ")[1].split(" ")[0] for line in lines]
+  per_run = [[last_episodes_mean(r[:done], e[:done]) for r, e in zip(m["episode_return"], m["episodes_finished"])]
+             for done in (2, 4, 6)]
+  # 100-step episodes at 32 steps per iteration end in iterations 4 and 7: none in the first chunk, and
+  # none in the last either, where the line must still show the mean so far.
+  assert shown[0] == "n/a" and np.isnan(per_run[0]).all()
+  for text, expected in zip(shown[1:], per_run[1:]):
+    assert float(text) == pytest.approx(np.mean(expected), abs=0.006)  # printed with 2 decimals
 
 
 def test_last_episodes_mean_weights_iterations_by_their_episode_counts():
