@@ -13,6 +13,17 @@ Contract that every trainer in `focops_jax` relies on (all leaves per env; batch
   state.info["episode_return" | "episode_cost" | "episode_discounted_cost" | "episode_length"]
                                  statistics of the episode that ended at this step; meaningful where done == 1
   state.info["steps"]            steps taken in the running episode
+  state.info["time_limit"]       steps at which the running episode times out: `episode_length`, except
+                                 for a first episode shortened by `stagger`
+  state.info["episode_full"]     1.0 if the episode that ended at this step had its full time limit (0.0 for
+                                 a staggered first episode); meaningful where done == 1
+
+`stagger` exists for vectorised training: envs reset together and, on tasks that rarely terminate, all
+reach the time limit in the same batch, so a batch of 32 x 64 steps of 1000-step episodes finishes 32
+episodes once in ~16 iterations and none in between. The original collects 2048 steps from one env per
+iteration and so finishes ~2 each time. Shortening each env's first episode by a uniform random number of
+steps spreads the time-outs over the iterations from the start; the shortened episodes are flagged so that
+statistics can leave them out.
 
 Unlike brax's `AutoResetWrapper` (which replays the first state of each env slot), every auto-reset here
 draws a fresh initial state from the env's own reset distribution, as Gym does.
@@ -50,6 +61,9 @@ class SafeEpisodeWrapper(Wrapper):
         truncation=zero,
         final_obs=state.obs,
         steps=jnp.zeros((), jnp.int32),
+        time_limit=jnp.asarray(self.episode_length, jnp.int32),
+        running_full=jnp.ones((), jnp.float32),
+        episode_full=jnp.ones((), jnp.float32),
         running_return=zero,
         running_cost=zero,
         running_discounted_cost=zero,
@@ -66,7 +80,7 @@ class SafeEpisodeWrapper(Wrapper):
     cost = nxt.info["cost"]
     steps = info["steps"] + 1
     terminated = nxt.done.astype(jnp.float32)
-    timed_out = (steps >= self.episode_length).astype(jnp.float32)
+    timed_out = (steps >= info["time_limit"]).astype(jnp.float32)
     truncation = timed_out * (1.0 - terminated)
     done = jnp.maximum(terminated, timed_out)
 
@@ -93,6 +107,9 @@ class SafeEpisodeWrapper(Wrapper):
         truncation=truncation,
         final_obs=nxt.obs,
         steps=where(jnp.zeros_like(steps), steps),
+        time_limit=where(jnp.asarray(self.episode_length, jnp.int32), info["time_limit"]),
+        running_full=where(1.0, info["running_full"]),
+        episode_full=where(info["running_full"], info["episode_full"]),
         running_return=where(0.0, running_return),
         running_cost=where(0.0, running_cost),
         running_discounted_cost=where(0.0, running_discounted_cost),
@@ -108,3 +125,12 @@ class SafeEpisodeWrapper(Wrapper):
         done=done,
         info=new_info,
     )
+
+  def stagger(self, state: State, rng: jax.Array) -> State:
+    """Shortens the running (first) episode's time limit by a uniform number of steps in
+    [0, episode_length) and flags it as not full (an unshortened one stays full). Per env: vmap it."""
+    offset = jax.random.randint(rng, (), 0, self.episode_length)
+    info = dict(state.info)
+    info.update(time_limit=jnp.asarray(self.episode_length - offset, jnp.int32),
+                running_full=(offset == 0).astype(jnp.float32))
+    return state.replace(info=info)

@@ -80,6 +80,12 @@ class TrainConfig:
   # terminal (V = 0); set False to reproduce that.
   bootstrap_on_truncation: bool = True
   anneal_lr: bool = True         # policy and value lrs linearly to 0 over `num_iterations` (G.1.2)
+  # True: each env's first episode gets a time limit shortened by a uniform random number of steps, and is
+  # left out of the episode statistics and J_C-hat (`SafeEpisodeWrapper.stagger`). The envs otherwise
+  # reset together, and on tasks that seldom terminate (HalfCheetah, Swimmer) all 32 reach the time limit
+  # in one batch: J_C-hat, hence nu's step, comes once in ~16 iterations. The original's one env finishes
+  # ~2 of its 1000-step episodes in every 2048-step batch; staggered, ours finish 32 / 15.6 ~ 2 per batch too.
+  stagger_episodes: bool = False
   # Discount of the cost critic and of the constraint (gamma_C of Table 3). None: the env's own
   # `cost_discount`. Set, and `make_train` builds the env with this `cost_discount`, because J_C-hat is
   # the env's discounted episode cost and must use the same discount as V_C (as the original's c_gamma).
@@ -147,7 +153,7 @@ class TrainConfig:
     _check(_positive(self.obs_std_floor), "obs_std_floor", "must be > 0", self.obs_std_floor)
     _check(self.network_init in NETWORK_INITS, "network_init", f"must be one of {NETWORK_INITS}", self.network_init)
     _check(self.value_loss in VALUE_LOSSES, "value_loss", f"must be one of {VALUE_LOSSES}", self.value_loss)
-    for name in ("bootstrap_on_truncation", "anneal_lr"):
+    for name in ("bootstrap_on_truncation", "anneal_lr", "stagger_episodes"):
       _check(isinstance(getattr(self, name), bool), name, "must be a bool", getattr(self, name))
     _check(self.cost_gamma is None or (_real(self.cost_gamma) and 0.0 < self.cost_gamma <= 1.0),
            "cost_gamma", "must be None or in (0, 1]", self.cost_gamma)

@@ -10,7 +10,9 @@ from focops_jax.rollout import Transition
 
 
 class EpisodeSummary(struct.PyTreeNode):
-  """Means over the episodes that ended in the batch (termination or time-out); NaN where none ended."""
+  """Means over the episodes that ended in the batch (termination or time-out); NaN where none ended.
+  First episodes shortened by `rollout.reset(..., stagger=True)` are not counted: the original's episodes
+  all start with the full time limit."""
 
   episodes_finished: jax.Array
   episode_return: jax.Array
@@ -20,7 +22,7 @@ class EpisodeSummary(struct.PyTreeNode):
 
 
 def summarize(transitions: Transition) -> EpisodeSummary:
-  finished = transitions.done
+  finished = transitions.done * transitions.episode_full
   count = jnp.sum(finished)
 
   def mean_over_finished(values):

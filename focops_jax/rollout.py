@@ -28,10 +28,16 @@ class Transition(struct.PyTreeNode):
   episode_cost: jax.Array
   episode_discounted_cost: jax.Array
   episode_length: jax.Array
+  episode_full: jax.Array             # 0 for a first episode that `stagger` shortened
 
 
-def reset(env: Any, key: jax.Array, num_envs: int) -> Any:
-  return jax.vmap(env.reset)(jax.random.split(key, num_envs))
+def reset(env: Any, key: jax.Array, num_envs: int, stagger: bool = False) -> Any:
+  """`num_envs` fresh env states; with `stagger`, each first episode's time limit is shortened by a uniform
+  random number of steps (`SafeEpisodeWrapper.stagger`), so that time-outs spread over the batches."""
+  state = jax.vmap(env.reset)(jax.random.split(key, num_envs))
+  if stagger:  # a key folded from `key`, so the resets are those of an unstaggered run
+    state = jax.vmap(env.stagger)(state, jax.random.split(jax.random.fold_in(key, 1), num_envs))
+  return state
 
 
 def collect(env: Any, act: ActionFn, env_state: Any, key: jax.Array, unroll_length: int) -> tuple[Any, Transition]:
@@ -54,6 +60,7 @@ def collect(env: Any, act: ActionFn, env_state: Any, key: jax.Array, unroll_leng
         episode_cost=info["episode_cost"],
         episode_discounted_cost=info["episode_discounted_cost"],
         episode_length=info["episode_length"].astype(jnp.float32),
+        episode_full=info["episode_full"],
     )
     return next_state, transition
 

@@ -142,7 +142,7 @@ def make_train(cfg: TrainConfig, env: Any = None) -> Trainer:
         policy_opt_state=optim.adam_init(policy_params), value_opt_state=optim.adam_init(value_params),
         cost_value_opt_state=optim.adam_init(cost_value_params), nu=jnp.asarray(hp.nu_init, jnp.float32))
     return TrainState(agent=agent, obs_stats=normalization.init(networks.obs_size),
-                      env_state=rollout.reset(env, env_key, cfg.num_envs), key=loop_key,
+                      env_state=rollout.reset(env, env_key, cfg.num_envs, stagger=cfg.stagger_episodes), key=loop_key,
                       iteration=jnp.zeros((), jnp.int32),
                       guard=Guard(nonfinite=jnp.zeros((), jnp.int32), failed_iteration=jnp.zeros((), jnp.int32)))
 

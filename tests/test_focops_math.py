@@ -229,13 +229,13 @@ def test_linear_anneal_matches_original_lambda_lr():
 
 # ---- episode statistics and J_C-hat ----
 
-def _transitions(done, episode_cost, episode_discounted_cost):
+def _transitions(done, episode_cost, episode_discounted_cost, episode_full=None):
   from focops_jax.rollout import Transition
   zeros = jnp.zeros_like(done)
   return Transition(obs=zeros[..., None], action=zeros[..., None], reward=zeros, cost=zeros, done=done,
                     truncation=zeros, final_obs=zeros[..., None], episode_return=episode_cost * 2.0,
                     episode_cost=episode_cost, episode_discounted_cost=episode_discounted_cost,
-                    episode_length=zeros)
+                    episode_length=zeros, episode_full=jnp.ones_like(done) if episode_full is None else episode_full)
 
 
 def test_cost_estimate_averages_only_finished_episodes_in_the_threshold_unit():
@@ -250,3 +250,8 @@ def test_cost_estimate_averages_only_finished_episodes_in_the_threshold_unit():
   assert float(episodes.cost_estimate(summary, threshold_is_discounted=True)) == pytest.approx(3.0)
   none = episodes.summarize(_transitions(jnp.zeros((3, 2)), episode_cost, episode_cost))
   assert float(none.episodes_finished) == 0.0 and math.isnan(float(episodes.cost_estimate(none, True)))
+  # A staggered (shortened) first episode is not counted: only the full one at [2, 1] is.
+  shortened = episodes.summarize(_transitions(done, episode_cost, episode_cost,
+                                              episode_full=jnp.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])))
+  assert float(shortened.episodes_finished) == 1.0
+  assert float(episodes.cost_estimate(shortened, threshold_is_discounted=False)) == pytest.approx(8.0)
