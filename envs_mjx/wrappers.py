@@ -62,7 +62,6 @@ class SafeEpisodeWrapper(Wrapper):
         final_obs=state.obs,
         steps=jnp.zeros((), jnp.int32),
         time_limit=jnp.asarray(self.episode_length, jnp.int32),
-        running_full=jnp.ones((), jnp.float32),
         episode_full=jnp.ones((), jnp.float32),
         running_return=zero,
         running_cost=zero,
@@ -108,8 +107,8 @@ class SafeEpisodeWrapper(Wrapper):
         final_obs=nxt.obs,
         steps=where(jnp.zeros_like(steps), steps),
         time_limit=where(jnp.asarray(self.episode_length, jnp.int32), info["time_limit"]),
-        running_full=where(1.0, info["running_full"]),
-        episode_full=where(info["running_full"], info["episode_full"]),
+        # An episode is full iff it ran under the full limit: only `stagger` sets a shorter one.
+        episode_full=where((info["time_limit"] == self.episode_length).astype(jnp.float32), info["episode_full"]),
         running_return=where(0.0, running_return),
         running_cost=where(0.0, running_cost),
         running_discounted_cost=where(0.0, running_discounted_cost),
@@ -128,9 +127,6 @@ class SafeEpisodeWrapper(Wrapper):
 
   def stagger(self, state: State, rng: jax.Array) -> State:
     """Shortens the running (first) episode's time limit by a uniform number of steps in
-    [0, episode_length) and flags it as not full (an unshortened one stays full). Per env: vmap it."""
+    [0, episode_length); a shortened episode ends with episode_full = 0. Per env: vmap it."""
     offset = jax.random.randint(rng, (), 0, self.episode_length)
-    info = dict(state.info)
-    info.update(time_limit=jnp.asarray(self.episode_length - offset, jnp.int32),
-                running_full=(offset == 0).astype(jnp.float32))
-    return state.replace(info=info)
+    return state.replace(info=dict(state.info, time_limit=jnp.asarray(self.episode_length - offset, jnp.int32)))

@@ -59,7 +59,7 @@ def compiled(name: str, **overrides) -> CompiledEnv:
   shapes = jax.eval_shape(jax.vmap(env.reset), KEY_SPEC)  # traces, does not compile
   template = jax.tree.map(lambda leaf: jnp.zeros(leaf.shape, leaf.dtype), shapes)
   last_step = jnp.full((BATCH,), env.episode_length - 1, jnp.int32)
-  template = template.replace(info=dict(template.info, steps=last_step, running_full=jnp.ones((BATCH,), jnp.float32),
+  template = template.replace(info=dict(template.info, steps=last_step,
                                         time_limit=jnp.full((BATCH,), env.episode_length, jnp.int32)))
   actions = jax.ShapeDtypeStruct((BATCH, env.action_size), jnp.float32)
   return CompiledEnv(env=env, step=step.lower(template, actions).compile(), template=template)

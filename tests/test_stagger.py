@@ -48,7 +48,7 @@ def test_an_unstaggered_reset_is_unchanged_and_staggering_changes_only_the_time_
   before = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(3), NUM_ENVS))  # what reset always did
   assert jax.tree.all(jax.tree.map(lambda a, b: bool(jnp.array_equal(a, b)), plain, before))
   for key in plain.info:
-    if key not in ("time_limit", "running_full"):
+    if key != "time_limit":
       np.testing.assert_array_equal(np.asarray(staggered.info[key]), np.asarray(plain.info[key]), err_msg=key)
   assert (np.asarray(plain.info["time_limit"]) == EPISODE_LENGTH).all()
   assert (np.asarray(staggered.info["time_limit"]) <= EPISODE_LENGTH).all()
