@@ -122,7 +122,7 @@ def train_plan(args: TrainArgs) -> TrainPlan:
   return TrainPlan(config=config, run_dir=run_dir, checkpoint_dir=checkpoint_dir, resume_meta=meta)
 
 
-def _last_finished(metrics: dict[str, Any], key: str) -> float:
+def _last_100_mean(metrics: dict[str, Any], key: str) -> float:
   """The mean over the last 100 finished episodes (the paper's statistic): with 1000-step episodes most
   chunks end none, and the latest iteration's few episodes are noise."""
   from focops_jax.stats import last_episodes_mean
@@ -191,8 +191,8 @@ def train(args: TrainArgs) -> int:
       sinks.close(EXIT_NONFINITE)
       return _report_nonfinite(run_dir, checkpoints, all_metrics, failed_at, nonfinite_quantities(mask),
                                last_saved if checkpoints and last_saved > 0 else None)
-    print(f"{done:>6} {samples:>10,} {_fmt(_last_finished(all_metrics, 'episode_return')):>10} "
-          f"{_fmt(_last_finished(all_metrics, cost_key)):>9} {float(metrics['nu'][-1]):>7.3f} "
+    print(f"{done:>6} {samples:>10,} {_fmt(_last_100_mean(all_metrics, 'episode_return')):>10} "
+          f"{_fmt(_last_100_mean(all_metrics, cost_key)):>9} {float(metrics['nu'][-1]):>7.3f} "
           f"{float(metrics['kl'][-1]):>8.4f} {float(metrics['epochs'][-1]):>6.1f} {_fmt(rate):>10}{compile_note}",
           flush=True)
     outputs.write_metrics(run_dir, all_metrics)
@@ -204,7 +204,7 @@ def train(args: TrainArgs) -> int:
   all_metrics = outputs.concat_metrics(chunks)
   outputs.write_metrics(run_dir, all_metrics)  # a resumed run that had nothing left to do rewrites them too
   wall = time.perf_counter() - t0
-  ret, cost = _last_finished(all_metrics, "episode_return"), _last_finished(all_metrics, cost_key)
+  ret, cost = _last_100_mean(all_metrics, "episode_return"), _last_100_mean(all_metrics, cost_key)
   outputs.save_params(os.path.join(run_dir, "params.npz"), jax.device_get(trainer.policy_params(state)))
   if args.plot:
     plotting.plot_learning_curves(all_metrics, os.path.join(run_dir, "curves.png"), threshold=threshold,
