@@ -289,6 +289,9 @@ class SweepArgs:
   num_envs: Optional[int] = None
   unroll_length: Optional[int] = None
   minibatch_size: Optional[int] = None
+  stagger_episodes: Optional[bool] = None
+  """Shorten each env's first episode by a random number of steps (default True, or the --config file's);
+  False: the envs reset together (docs/focops.md)."""
   runs_per_group: Optional[int] = None
   """Runs vmapped at once (default: as many as the device memory holds)."""
   num_devices: Optional[int] = None
@@ -338,7 +341,7 @@ def sweep_plan(args: SweepArgs) -> tuple[TrainConfig, dict[str, tuple[float, ...
       raise ValueError(f"--samples: expected a number like 1e6, got {args.samples!r}") from None
     if not (math.isfinite(samples) and samples > 0 and samples.is_integer()):
       raise ValueError(f"--samples: expected a positive whole number, got {args.samples!r}")
-  flags = {k: getattr(args, k) for k in ("algo", "num_envs", "unroll_length", "minibatch_size")}
+  flags = {k: getattr(args, k) for k in ("algo", "num_envs", "unroll_length", "minibatch_size", "stagger_episodes")}
   flags["total_samples"] = None if samples is None else int(samples)
   config = presets.resolve(env=args.env, preset=args.preset, config_file=args.config, flags=flags).config
   for name, values in axes.items():  # each grid point must itself be a valid config

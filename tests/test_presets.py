@@ -79,6 +79,15 @@ def test_a_sweep_takes_its_base_config_from_the_file_and_flags_win(tmp_path):
   assert cli.sweep_plan(cli.SweepArgs(env="probe-speed"))[0].total_samples == 1_000_000  # as before
 
 
+def test_a_sweep_staggers_first_episodes_unless_the_flag_or_the_file_says_not(tmp_path):
+  assert cli.sweep_plan(cli.SweepArgs(env="probe-speed"))[0].stagger_episodes is True
+  assert cli.sweep_plan(cli.SweepArgs(env="probe-speed", stagger_episodes=False))[0].stagger_episodes is False
+  path = tmp_path / "together.toml"
+  path.write_text('env = "probe-speed"\nstagger_episodes = false\n')
+  assert cli.sweep_plan(cli.SweepArgs(config=str(path)))[0].stagger_episodes is False
+  assert cli.sweep_plan(cli.SweepArgs(config=str(path), stagger_episodes=True))[0].stagger_episodes is True
+
+
 def test_calibrated_thresholds_are_those_of_the_config_files_env(tmp_path, monkeypatch):
   import json
 
