@@ -85,8 +85,9 @@ class TrainConfig:
   # reset together, and on tasks that seldom terminate (HalfCheetah, Swimmer) all 32 reach the time limit
   # in one batch: J_C-hat, hence nu's step, comes once in ~16 iterations. The original's one env finishes
   # ~2 of its 1000-step episodes in every 2048-step batch; staggered, ours finish 32 / 15.6 ~ 2 per batch too.
-  # On by default (since ef15326's comparison on halfcheetah-speed, results/README.md): FOCOPS and CPO then
-  # end at or under b, where with synchronised time-outs they end ~15% over it. False: the envs reset together.
+  # On by default since the comparison in results/README.md (halfcheetah-speed, swimmer-speed): staggered,
+  # FOCOPS and CPO end at or under b, where with synchronised time-outs they end 15-20% over it.
+  # False: the envs reset together and every episode counts.
   stagger_episodes: bool = True
   # Discount of the cost critic and of the constraint (gamma_C of Table 3). None: the env's own
   # `cost_discount`. Set, and `make_train` builds the env with this `cost_discount`, because J_C-hat is
