@@ -13,6 +13,7 @@ comment says which default we take and why.
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 from typing import Any
 
@@ -136,9 +137,9 @@ class TrainConfig:
 
     _check(isinstance(self.env, str), "env", "must be a str", self.env)
     if not envs.is_known(self.env):
-      raise ValueError(f"TrainConfig.env: unknown env {self.env!r}; known: {', '.join(envs.env_names())}")
+      raise ValueError(_unknown_name("env", self.env, envs.env_names()))
     if self.algo not in algos.ALGORITHM_NAMES:
-      raise ValueError(f"TrainConfig.algo: unknown algo {self.algo!r}; known: {', '.join(algos.ALGORITHM_NAMES)}")
+      raise ValueError(_unknown_name("algo", self.algo, algos.ALGORITHM_NAMES))
     for name in ("total_samples", "num_envs", "unroll_length", "minibatch_size", "num_epochs", "cg_iterations",
                  "backtrack_iterations", "critic_iterations"):
       _check(_is_int(getattr(self, name)) and getattr(self, name) > 0, name, "must be a positive int",
@@ -280,6 +281,15 @@ def _real(value: Any) -> bool:
 
 def _positive(value: Any) -> bool:
   return _real(value) and value > 0.0
+
+
+def _unknown_name(field: str, name: str, known) -> str:
+  """The error for an unknown env or algo name, with the closest known one (case and hyphen/underscore slips)."""
+  known = list(known)
+  normal = {k.lower().replace("-", "_"): k for k in known}
+  close = difflib.get_close_matches(str(name).lower().replace("-", "_"), list(normal), n=1)
+  hint = f" (did you mean {normal[close[0]]!r}?)" if close else ""
+  return f"TrainConfig.{field}: unknown {field} {name!r}{hint}; known: {', '.join(known)}"
 
 
 def _check(ok: bool, field: str, requirement: str, value: Any) -> None:

@@ -55,8 +55,24 @@ def test_rejects_non_positive_budget(total_samples):
 def test_rejects_unknown_env_and_algo():
   with pytest.raises(ValueError, match=r"TrainConfig\.env: unknown env 'no-such-task'"):
     TrainConfig(env="no-such-task")
-  with pytest.raises(ValueError, match=r"TrainConfig\.algo: unknown algo 'sac'"):
-    TrainConfig(env=ENV, algo="sac")
+  with pytest.raises(ValueError, match=r"TrainConfig\.algo: unknown algo 'sac'; known: focops, ppo"):
+    TrainConfig(env=ENV, algo="sac")  # nothing close: no suggestion
+
+
+@pytest.mark.parametrize("field, name, suggestion", [
+    ("algo", "ppo-lagrangian", "ppo_lagrangian"), ("algo", "TRPO_Lagrangian", "trpo_lagrangian"), ("algo", "sac", None), ("algo", "cpo_", "cpo"),
+    ("env", "hopper_speed", "hopper-speed"), ("env", "ant-cirlce", "ant-circle"),
+])
+def test_an_unknown_name_suggests_the_closest_known_one(field, name, suggestion):
+  kwargs = {"env": ENV, field: name}
+  with pytest.raises(ValueError) as raised:
+    TrainConfig(**kwargs)
+  message = str(raised.value)
+  assert message.startswith(f"TrainConfig.{field}: unknown {field} {name!r}")
+  if suggestion is None:
+    assert "did you mean" not in message
+  else:
+    assert f"(did you mean {suggestion!r}?)" in message
 
 
 @pytest.mark.parametrize("field,value", [("num_envs", 0), ("num_envs", 2.0), ("unroll_length", True),
