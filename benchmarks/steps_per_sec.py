@@ -105,8 +105,10 @@ def measure_brax_ppo(s: Setting, iterations: int, lock_path: str | None = None) 
     ppo.train(environment=env, num_timesteps=4 * iterations * s.batch_size, num_evals=5, num_envs=s.num_envs,
               episode_length=1000, unroll_length=s.unroll_length, batch_size=s.num_envs // s.num_minibatches,
               num_minibatches=s.num_minibatches, num_updates_per_batch=s.num_epochs, learning_rate=3e-4,
-              entropy_cost=0.0, discounting=0.99, normalize_observations=True, num_eval_envs=16, seed=0,
-              progress_fn=progress)
+              entropy_cost=0.0, discounting=0.99, normalize_observations=True, seed=0, progress_fn=progress,
+              # No evaluator: its 1000-step episodes are sequential and launch-bound on a GPU (about 20 s per
+              # eval at 16 envs on ant), outside the timed epochs but inside a call's time limit.
+              run_evals=False)
   total = time.perf_counter() - t0
   # The last epoch is steady state (its first two include the compiles); every epoch's value is kept.
   return _row("brax_ppo", s, sps[-1], compile_s=float("nan"), iterations=iterations, total_s_incl_compile=total,
