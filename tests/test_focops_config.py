@@ -60,7 +60,8 @@ def test_rejects_unknown_env_and_algo():
 
 
 @pytest.mark.parametrize("field, name, suggestion", [
-    ("algo", "ppo-lagrangian", "ppo_lagrangian"), ("algo", "TRPO_Lagrangian", "trpo_lagrangian"), ("algo", "sac", None), ("algo", "cpo_", "cpo"),
+    ("algo", "ppo-lagrangian", "ppo_lagrangian"), ("algo", "TRPO_Lagrangian", "trpo_lagrangian"),
+    ("algo", "sac", None), ("algo", "cpo_", "cpo"),
     ("env", "hopper_speed", "hopper-speed"), ("env", "ant-cirlce", "ant-circle"),
 ])
 def test_an_unknown_name_suggests_the_closest_known_one(field, name, suggestion):
