@@ -8,7 +8,8 @@
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable
+import difflib
+from typing import Callable, Iterable
 
 from envs_mjx.base import SafeMjxEnv, TaskConfig
 from envs_mjx.wrappers import EPISODE_STAT_KEYS, SafeEpisodeWrapper
@@ -55,10 +56,19 @@ def make(name: str, *, wrap: bool = True, **overrides):
   return env
 
 
+def closest_name(name: str, known: Iterable[str]) -> str | None:
+  """The known name closest to `name`, ignoring case and '-' vs '_' (for "did you mean" hints), or None."""
+  normal = {k.lower().replace("-", "_"): k for k in known}
+  close = difflib.get_close_matches(str(name).lower().replace("-", "_"), list(normal), n=1)
+  return normal[close[0]] if close else None
+
+
 def _lookup(name: str) -> type[SafeMjxEnv]:
   _load_tasks()
   if name not in _REGISTRY:
-    raise ValueError(f"unknown task {name!r}; valid tasks: {', '.join(sorted(_REGISTRY))}")
+    close = closest_name(name, _REGISTRY)
+    hint = f" (did you mean {close!r}?)" if close else ""
+    raise ValueError(f"unknown task {name!r}{hint}; valid tasks: {', '.join(sorted(_REGISTRY))}")
   return _REGISTRY[name]
 
 
@@ -67,5 +77,5 @@ def _load_tasks() -> None:
   from envs_mjx import tasks  # noqa: F401
 
 
-__all__ = ["EPISODE_STAT_KEYS", "SafeEpisodeWrapper", "SafeMjxEnv", "TaskConfig", "default_config", "make",
-           "make_config", "names", "register"]
+__all__ = ["EPISODE_STAT_KEYS", "SafeEpisodeWrapper", "SafeMjxEnv", "TaskConfig", "closest_name", "default_config",
+           "make", "make_config", "names", "register"]

@@ -13,7 +13,6 @@ comment says which default we take and why.
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import math
 from typing import Any
 
@@ -285,10 +284,11 @@ def _positive(value: Any) -> bool:
 
 def _unknown_name(field: str, name: str, known) -> str:
   """The error for an unknown env or algo name, with the closest known one (case and hyphen/underscore slips)."""
+  import envs_mjx  # lazily, as hparams() below
+
   known = list(known)
-  normal = {k.lower().replace("-", "_"): k for k in known}
-  close = difflib.get_close_matches(str(name).lower().replace("-", "_"), list(normal), n=1)
-  hint = f" (did you mean {normal[close[0]]!r}?)" if close else ""
+  close = envs_mjx.closest_name(name, known)
+  hint = f" (did you mean {close!r}?)" if close else ""
   return f"TrainConfig.{field}: unknown {field} {name!r}{hint}; known: {', '.join(known)}"
 
 

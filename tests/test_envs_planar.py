@@ -286,11 +286,16 @@ def test_time_limit_at_1000_steps_and_discounted_cost():
 # --- configuration errors ----------------------------------------------------------------------------
 
 def test_unknown_task_lists_the_valid_names():
-  with pytest.raises(ValueError, match="unknown task 'hoper-speed'") as error:
+  with pytest.raises(ValueError, match=r"unknown task 'hoper-speed' \(did you mean 'hopper-speed'\?\)") as error:
     envs_mjx.make("hoper-speed")
   for name in PLANAR_TASKS:
     assert name in str(error.value)
   assert set(PLANAR_TASKS) <= set(envs_mjx.names())
+  with pytest.raises(ValueError, match=r"unknown task 'Swimmer_Speed' \(did you mean 'swimmer-speed'\?\)"):
+    envs_mjx.make("Swimmer_Speed")
+  with pytest.raises(ValueError) as error:
+    envs_mjx.make("cartpole")
+  assert "did you mean" not in str(error.value)
 
 
 @pytest.mark.parametrize("task_name", PLANAR_TASKS)
