@@ -56,19 +56,18 @@ def make(name: str, *, wrap: bool = True, **overrides):
   return env
 
 
-def closest_name(name: str, known: Iterable[str]) -> str | None:
-  """The known name closest to `name`, ignoring case and '-' vs '_' (for "did you mean" hints), or None."""
+def did_you_mean(name: str, known: Iterable[str]) -> str:
+  """The hint ` (did you mean 'x'?)` for the known name x closest to `name` (case and '-' vs '_' ignored), or ""."""
   normal = {k.lower().replace("-", "_"): k for k in known}
   close = difflib.get_close_matches(str(name).lower().replace("-", "_"), list(normal), n=1)
-  return normal[close[0]] if close else None
+  return f" (did you mean {normal[close[0]]!r}?)" if close else ""
 
 
 def _lookup(name: str) -> type[SafeMjxEnv]:
   _load_tasks()
   if name not in _REGISTRY:
-    close = closest_name(name, _REGISTRY)
-    hint = f" (did you mean {close!r}?)" if close else ""
-    raise ValueError(f"unknown task {name!r}{hint}; valid tasks: {', '.join(sorted(_REGISTRY))}")
+    raise ValueError(f"unknown task {name!r}{did_you_mean(name, _REGISTRY)}; "
+                     f"valid tasks: {', '.join(sorted(_REGISTRY))}")
   return _REGISTRY[name]
 
 
@@ -77,5 +76,5 @@ def _load_tasks() -> None:
   from envs_mjx import tasks  # noqa: F401
 
 
-__all__ = ["EPISODE_STAT_KEYS", "SafeEpisodeWrapper", "SafeMjxEnv", "TaskConfig", "closest_name", "default_config",
+__all__ = ["EPISODE_STAT_KEYS", "SafeEpisodeWrapper", "SafeMjxEnv", "TaskConfig", "default_config", "did_you_mean",
            "make", "make_config", "names", "register"]

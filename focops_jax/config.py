@@ -287,9 +287,7 @@ def _unknown_name(field: str, name: str, known) -> str:
   import envs_mjx  # lazily, as hparams() below
 
   known = list(known)
-  close = envs_mjx.closest_name(name, known)
-  hint = f" (did you mean {close!r}?)" if close else ""
-  return f"TrainConfig.{field}: unknown {field} {name!r}{hint}; known: {', '.join(known)}"
+  return f"TrainConfig.{field}: unknown {field} {name!r}{envs_mjx.did_you_mean(name, known)}; known: {', '.join(known)}"
 
 
 def _check(ok: bool, field: str, requirement: str, value: Any) -> None:
