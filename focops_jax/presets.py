@@ -61,7 +61,10 @@ class Resolved:
 
 def check_preset(name: str, where: str = "--preset") -> Preset:
   if name not in PRESETS:
-    raise ValueError(f"{where}: unknown preset {name!r}; known: {', '.join(PRESET_NAMES)}")
+    import envs_mjx  # lazily: the hint's helper lives there, and importing the presets stays free of MuJoCo
+
+    raise ValueError(f"{where}: unknown preset {name!r}{envs_mjx.did_you_mean(name, PRESET_NAMES)}; "
+                     f"known: {', '.join(PRESET_NAMES)}")
   return PRESETS[name]
 
 

@@ -124,6 +124,7 @@ VALID_KEYS = "valid keys: preset, env, algo, total_samples"
     ("value", "lam = -1.0\n", "TrainConfig.lam (temperature lambda) must be > 0, got -1.0"),
     ("env", 'env = "hopper-sped"\n', "TrainConfig.env: unknown env 'hopper-sped'"),
     ("preset", 'preset = "slow"\n', "preset: unknown preset 'slow'; known: paper, fast"),
+    ("preset near miss", 'preset = "Fats"\n', "preset: unknown preset 'Fats' (did you mean 'fast'?); known: paper, fast"),
     ("syntax", "lam = = 1\n", "is not valid TOML"),
 ])
 def test_a_bad_config_file_fails_with_the_field_named(command, case, text, message, tmp_path, capsys):
