@@ -1,6 +1,7 @@
 """Collects `unroll_length` steps from `num_envs` vmapped, auto-resetting envs in one `lax.scan`.
 
 Observations are stored raw; the trainer normalises them with the statistics the policy acted under.
+The env functions are batched with `batching.env_vmap`, so a grid of runs steps all its envs as one batch.
 """
 
 from __future__ import annotations
@@ -10,6 +11,8 @@ from typing import Any, Callable
 import jax
 import jax.numpy as jnp
 from flax import struct
+
+from focops_jax.batching import env_vmap
 
 ActionFn = Callable[[jax.Array, jax.Array], jax.Array]  # (obs [N, obs], key) -> actions [N, act]
 
@@ -34,14 +37,14 @@ class Transition(struct.PyTreeNode):
 def reset(env: Any, key: jax.Array, num_envs: int, stagger: bool = False) -> Any:
   """`num_envs` fresh env states; with `stagger`, each first episode's time limit is shortened by a uniform
   random number of steps (`SafeEpisodeWrapper.stagger`), so that time-outs spread over the batches."""
-  state = jax.vmap(env.reset)(jax.random.split(key, num_envs))
+  state = env_vmap(env.reset)(jax.random.split(key, num_envs))
   if stagger:  # a key folded from `key`, so the resets are those of an unstaggered run
-    state = jax.vmap(env.stagger)(state, jax.random.split(jax.random.fold_in(key, 1), num_envs))
+    state = env_vmap(env.stagger)(state, jax.random.split(jax.random.fold_in(key, 1), num_envs))
   return state
 
 
 def collect(env: Any, act: ActionFn, env_state: Any, key: jax.Array, unroll_length: int) -> tuple[Any, Transition]:
-  step = jax.vmap(env.step)
+  step = env_vmap(env.step)
 
   def one_step(env_state, step_key):
     obs = env_state.obs
