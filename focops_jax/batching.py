@@ -1,11 +1,11 @@
 """`env_vmap`: `jax.vmap` over the env axis that folds any outer `vmap` (over runs) into that one axis.
 
 A grid of runs is `vmap(train)`, so each run's `vmap(env.step)` over its envs becomes a doubly batched MJX
-step. That gives the same numbers as one flat batch of runs x envs, but XLA compiles the nested form of
-MJX's gathers, scatters and solver loop into a slower program: on 2 CPU cores, ant-speed at 64 envs,
-10 steps took 6.4 s nested in a vmap over 1 run against 2.8 s flat (benchmarks/README.md). The physics of
-one env does not depend on the others, so stepping the [runs, envs] batch as [runs * envs] envs is exact;
-a `custom_vmap` rule does that reshape whenever the env-batched function is itself vmapped.
+step. That computes what one flat batch of runs x envs computes, but XLA makes a slower program of the
+nested form: on 2 CPU cores, one vmapped ant-speed run at 64 envs collected its 10-step rollout in 6.1 s
+nested against 2.5 s flat, the bare physics taking 2.2-2.6 s (benchmarks/README.md). The physics of one env
+does not depend on the others, so stepping the [runs, envs] batch as [runs * envs] envs changes nothing but
+the program; a `custom_vmap` rule does that reshape whenever the env-batched function is itself vmapped.
 """
 
 from __future__ import annotations
