@@ -19,7 +19,7 @@ import jax.numpy as jnp
 def env_vmap(fn: Callable) -> Callable:
   """`jax.vmap(fn)` over the leading axis of every argument; under further `vmap`s the outer axes merge into
   that leading one (arguments an outer `vmap` does not batch are broadcast), so `fn` is always vmapped once.
-  Every output is batched. Not differentiable (`custom_vmap` has no JVP rule): meant for env steps and resets."""
+  Every output is batched. No reverse-mode autodiff through it (a `custom_vmap` limit): for env steps and resets."""
   batched = jax.vmap(fn)
 
   @jax.custom_batching.custom_vmap

@@ -25,6 +25,14 @@ def test_under_vmap_it_equals_nested_vmaps_with_unbatched_arguments_broadcast():
                                                actions[0])["x"], expected["x"][0], rtol=1e-6)
 
 
+def test_an_outer_batch_axis_that_is_not_the_leading_one():
+  state = jax.random.normal(jax.random.key(0), (4, 3, 5))  # envs, runs, features: the runs' vmap takes axis 1
+  actions = jax.random.normal(jax.random.key(1), (3, 4, 2))
+  f = lambda s, a: jnp.sin(s * a[0]) + a[1]
+  expected = jax.vmap(jax.vmap(f), in_axes=(1, 0))(state, actions)
+  np.testing.assert_allclose(jax.vmap(env_vmap(f), in_axes=(1, 0))(state, actions), expected, rtol=1e-6)
+
+
 def test_the_env_function_is_traced_once_on_the_merged_batch():
   shapes = []
 
