@@ -72,7 +72,10 @@ def test_light_reset_leaves_contact_fields_as_make_data_does():
   assert np.all(np.isfinite(np.asarray(state.obs)))
 
 
-@pytest.mark.parametrize("name", ["hopper-speed", pytest.param("ant-speed", marks=pytest.mark.slow)])
+# newton_loop = "scan" is an opt-in speed option (off by default): its third compile (~50 s of CPU) runs under
+# -m slow; the default suite keeps the jaxpr check below that the option is wired in and validated.
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["hopper-speed", "ant-speed"])
 def test_newton_loop_as_a_scan_is_bit_identical_to_the_while_loop(name):
   _, as_while = _rollout(name, full_forward=False)  # the light-reset test's call: the same cached rollout
   _, as_scan = _rollout(name, full_forward=False, newton_loop="scan")
@@ -82,11 +85,11 @@ def test_newton_loop_as_a_scan_is_bit_identical_to_the_while_loop(name):
 
 def test_newton_loop_as_a_scan_leaves_no_while_loop_and_bad_values_are_named():
   env = envs_mjx.make("hopper-speed")
-  state = env.reset(jax.random.key(0))
+  state = jax.eval_shape(env.reset, jax.random.key(0))  # traced only: neither compiled nor run
   count = lambda: str(jax.make_jaxpr(env.step)(state, jnp.zeros(env.action_size))).count("while[")
   assert count() > 0
   env.unwrapped.newton_loop = "scan"
   assert count() == 0
   env.unwrapped.newton_loop = "for"
   with pytest.raises(ValueError, match="newton_loop must be one of"):
-    env.step(state, jnp.zeros(env.action_size))
+    jax.eval_shape(env.step, state, jnp.zeros(env.action_size))
