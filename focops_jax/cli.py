@@ -266,7 +266,8 @@ class SweepArgs:
   env: Optional[str] = None
   """Task name (default hopper-speed, or the --config file's env)."""
   algo: Optional[str] = None
-  """Algorithm (default focops, or the --config file's algo)."""
+  """Algorithm: focops, ppo, ppo_lagrangian (or ppo-lag), trpo_lagrangian (or trpo-lag), cpo; default focops,
+  or the --config file's algo."""
   preset: Optional[presets.PresetName] = None
   """Base settings under the config file and the flags: paper (the default) or fast (docs/quickstart.md)."""
   config: Optional[str] = None

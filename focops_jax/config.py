@@ -137,6 +137,7 @@ class TrainConfig:
     _check(isinstance(self.env, str), "env", "must be a str", self.env)
     if not envs.is_known(self.env):
       raise ValueError(_unknown_name("env", self.env, envs.env_names()))
+    object.__setattr__(self, "algo", algos.canonical_name(self.algo))  # frozen: the alias resolved once, here
     if self.algo not in algos.ALGORITHM_NAMES:
       raise ValueError(_unknown_name("algo", self.algo, algos.ALGORITHM_NAMES))
     for name in ("total_samples", "num_envs", "unroll_length", "minibatch_size", "num_epochs", "cg_iterations",
@@ -258,7 +259,9 @@ ALGORITHM_SETTINGS: dict[str, dict[str, Any]] = {
 def paper_config(env: str, **overrides) -> TrainConfig:
   """Table 3's settings of `overrides["algo"]` (default FOCOPS), with G.2.2's changes on the circle tasks;
   `overrides` win."""
-  algo = overrides.get("algo", "focops")
+  from focops_jax import algos  # lazily, as in TrainConfig
+
+  algo = algos.canonical_name(overrides.get("algo", "focops"))  # Table 3's column of a short alias too
   settings: dict[str, Any] = dict(ALGORITHM_SETTINGS.get(algo, {}))  # an unknown algo fails in TrainConfig
   if is_circle_task(env):
     # G.2.2, every algorithm: batch 50000 (500 envs x 100 steps), minibatch 1000 (used by the first-order

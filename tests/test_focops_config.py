@@ -59,6 +59,14 @@ def test_rejects_unknown_env_and_algo():
     TrainConfig(env=ENV, algo="sac")  # nothing close: no suggestion
 
 
+@pytest.mark.parametrize("alias, name", [("ppo-lag", "ppo_lagrangian"), ("trpo-lag", "trpo_lagrangian")])
+def test_the_short_algo_names_resolve_to_the_full_ones_with_their_table_3_column(alias, name):
+  assert TrainConfig(env=ENV, algo=alias).algo == name  # configs, run folders and results hold the full name
+  by_alias, by_name = paper_config("hopper-speed", algo=alias), paper_config("hopper-speed", algo=name)
+  assert by_alias == by_name  # Table 3's column of the algorithm, not FOCOPS's
+  assert (by_alias.nu_max, by_alias.delta) == {"ppo_lagrangian": (1.0, 0.02), "trpo_lagrangian": (2.0, 0.01)}[name]
+
+
 @pytest.mark.parametrize("field, name, suggestion", [
     ("algo", "ppo-lagrangian", "ppo_lagrangian"), ("algo", "TRPO_Lagrangian", "trpo_lagrangian"),
     ("algo", "sac", None), ("algo", "cpo_", "cpo"),

@@ -79,6 +79,18 @@ def test_a_sweep_takes_its_base_config_from_the_file_and_flags_win(tmp_path):
   assert cli.sweep_plan(cli.SweepArgs(env="probe-speed"))[0].total_samples == 1_000_000  # as before
 
 
+def test_the_cli_takes_the_short_algo_names_from_flags_and_files(tmp_path):
+  train = cli.config_from_args(cli.TrainArgs(env="hopper-speed", overrides=cli.TrainOverrides(algo="trpo-lag")))
+  assert (train.algo, train.delta, train.init_log_std) == ("trpo_lagrangian", 0.01, -1.0)  # its Table 3 column
+  sweep, _, _ = cli.sweep_plan(cli.SweepArgs(env="hopper-speed", algo="ppo-lag"))
+  assert (sweep.algo, sweep.nu_max) == ("ppo_lagrangian", 1.0)
+  assert cli.sweep_out_dir(cli.SweepArgs(env="hopper-speed", algo="ppo-lag"), sweep).endswith("-ppo_lagrangian")
+  path = tmp_path / "short.toml"
+  path.write_text('env = "hopper-speed"\nalgo = "ppo-lag"\n')
+  loaded = presets.resolve(config_file=str(path)).config
+  assert loaded == presets.preset_config("paper", "hopper-speed", algo="ppo_lagrangian")
+
+
 def test_a_sweep_staggers_first_episodes_unless_the_flag_or_the_file_says_not(tmp_path):
   assert cli.sweep_plan(cli.SweepArgs(env="probe-speed"))[0].stagger_episodes is True
   assert cli.sweep_plan(cli.SweepArgs(env="probe-speed", stagger_episodes=False))[0].stagger_episodes is False

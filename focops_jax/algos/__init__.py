@@ -14,6 +14,13 @@ from __future__ import annotations
 import importlib
 
 ALGORITHM_NAMES = ("focops", "ppo", "ppo_lagrangian", "trpo_lagrangian", "cpo")
+# Short names a user may type (the CLI's `--algo ppo-lag`); configs, run folders and results keep the full name.
+ALGORITHM_ALIASES = {"ppo-lag": "ppo_lagrangian", "trpo-lag": "trpo_lagrangian"}
+
+
+def canonical_name(algo):
+  """`algo` with a short alias replaced by its full name; anything else unchanged (validated by TrainConfig)."""
+  return ALGORITHM_ALIASES.get(algo, algo) if isinstance(algo, str) else algo
 
 
 def make_update(cfg, networks):
