@@ -14,12 +14,12 @@ import math
 import os
 import sys
 import time
-from typing import Any, Optional
+from typing import Annotated, Any, Optional
 
 import tyro
 
 from focops_jax import compile_cache, presets
-from focops_jax.config import TrainConfig, paper_config
+from focops_jax.config import FIELD_HELP, TrainConfig, paper_config
 
 # Every TrainConfig field except `env` becomes an optional flag; unset flags keep the preset's or the config
 # file's value (focops_jax/presets.py).
@@ -34,7 +34,9 @@ def _field_type(field: dataclasses.Field) -> Any:
 
 
 TrainOverrides = dataclasses.make_dataclass(
-    "TrainOverrides", [(f.name, Optional[_field_type(f)], dataclasses.field(default=None)) for f in _OVERRIDABLE],
+    "TrainOverrides",
+    [(f.name, Annotated[Optional[_field_type(f)], tyro.conf.arg(help=FIELD_HELP[f.name])],
+      dataclasses.field(default=None)) for f in _OVERRIDABLE],
     frozen=True)
 TrainOverrides.__doc__ = "Explicit flags: they override the --config file and the preset; unset = their value."
 
@@ -288,8 +290,11 @@ class SweepArgs:
   samples: Optional[str] = None
   """Samples per run (default 1e6, or the --config file's total_samples)."""
   num_envs: Optional[int] = None
+  """Parallel envs per run (default: the preset's or the --config file's)."""
   unroll_length: Optional[int] = None
+  """Steps each env takes per iteration (default: the preset's or the --config file's)."""
   minibatch_size: Optional[int] = None
+  """Samples per minibatch; must divide num_envs * unroll_length (default: the preset's or the file's)."""
   stagger_episodes: Optional[bool] = None
   """Shorten each env's first episode by a random number of steps (default True, or the --config file's);
   False: the envs reset together (docs/focops.md)."""

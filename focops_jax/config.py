@@ -247,6 +247,51 @@ def is_circle_task(env: str) -> bool:
 
 # Table 3's columns where they differ from the TrainConfig defaults (FOCOPS's column). Shared rows (networks,
 # discounts, batch, GAE, value lr, L2) are equal across the columns. PPO has no nu (its update ignores it).
+# One line per TrainConfig field: the `--help` text of its CLI flag (focops_jax/cli.py). The comments on the
+# fields above say why each default is what it is; these say what the field is.
+FIELD_HELP: dict[str, str] = {
+    "env": "Task name (envs_mjx.names()).",
+    "algo": "focops, ppo, ppo_lagrangian (ppo-lag), trpo_lagrangian (trpo-lag) or cpo.",
+    "total_samples": "Env steps over the whole run (iterations = total_samples // (num_envs * unroll_length)).",
+    "num_envs": "Parallel envs per run; batch N = num_envs * unroll_length (Table 3: 2048).",
+    "unroll_length": "Steps each env takes per iteration before the update.",
+    "minibatch_size": "Samples per minibatch of the first-order epochs (Table 3: 64); must divide the batch.",
+    "num_epochs": "Passes over the batch per iteration, first-order algorithms (Table 3: 10).",
+    "hidden_sizes": "Hidden layer widths of the policy and both critics (tanh), e.g. 64 64.",
+    "obs_clip": "Normalised observations are clipped to +-obs_clip (original code: 5).",
+    "obs_std_floor": "Lower bound on the running std used to normalise observations (original: 1e-2).",
+    "network_init": "original (torch Linear default, heads x0.1) or orthogonal (PPO-style).",
+    "value_loss": "mse (original code's nn.MSELoss) or half_mse (Algorithm 2's 1/2 factor).",
+    "bootstrap_on_truncation": "A time-out bootstraps from V(final obs); False = terminal, as the original code.",
+    "anneal_lr": "Anneal the policy and critic learning rates linearly to 0 (G.1.2); nu's step is never annealed.",
+    "stagger_episodes": "Shorten each env's first episode by a random number of steps (docs/focops.md).",
+    "cost_gamma": "Discount gamma_C of the cost critic and of J_C; unset = the task's own.",
+    "cg_iterations": "Conjugate-gradient iterations, TRPO-L / CPO (Table 3: 10).",
+    "backtrack_iterations": "Line-search steps, TRPO-L / CPO (Table 3: 10).",
+    "critic_iterations": "Full-batch critic steps per update, TRPO-L / CPO (Table 3: 80).",
+    "gamma": "Reward discount gamma (Table 3: 0.99).",
+    "gae_lambda": "GAE lambda of the reward advantages (Table 3: 0.95).",
+    "cost_gae_lambda": "GAE lambda of the cost advantages (Table 3: 0.95).",
+    "lam": "Temperature lambda of Eq. (7), FOCOPS (Table 3: 1.5; circle tasks 1.0).",
+    "delta": "Trust-region bound delta: the epochs stop when the batch-mean KL exceeds it (Table 3: 0.02).",
+    "eta": "Per-sample gate of Algorithm 2: a sample's gradient counts while its KL <= eta; unset = delta.",
+    "nu_init": "Initial Lagrange multiplier nu.",
+    "nu_max": "Upper end of nu's projection [0, nu_max] (Table 3: 2; PPO-L 1); inf = no cap.",
+    "nu_lr": "nu's step size alpha_nu on J_C-hat - b (Eq. (13); Table 3: 0.01).",
+    "policy_lr": "Policy Adam learning rate (Table 3: 3e-4).",
+    "value_lr": "Reward and cost critic Adam learning rate (Table 3: 3e-4).",
+    "l2_coef": "L2 penalty on the critics' parameters (original code: 1e-3; Table 3: 3e-3).",
+    "max_grad_norm": "Global-norm clip of the policy gradient (original code: 40); inf disables.",
+    "init_log_std": "Initial state-independent log std of the Gaussian policy (Table 3: -0.5; TRPO-L -1).",
+    "cost_threshold": "Cost bound b; unset = the task's default (docs/envs.md).",
+    "clip_ratio": "PPO / PPO-L clip epsilon of Eq. (27) (Table 3: 0.2).",
+    "cg_damping": "TRPO-L / CPO damping added to the Fisher matrix in CG (Table 3: 0.01).",
+    "backtrack_coeff": "TRPO-L / CPO line-search step ratio (Table 3: 0.8).",
+    "cost_horizon": "CPO: converts the per-sample cost surrogate to J_C's unit; unset = from the episode length.",
+    "seed": "Random seed of the run (init, env resets, minibatch order).",
+}
+
+
 ALGORITHM_SETTINGS: dict[str, dict[str, Any]] = {
     "focops": {},
     "ppo": {},

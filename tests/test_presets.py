@@ -4,6 +4,7 @@ field (exit code 2). Nothing here compiles."""
 
 import dataclasses
 import math
+import re
 
 import pytest
 
@@ -158,3 +159,18 @@ def test_a_missing_config_file_and_an_unknown_preset_flag_are_bad_input(tmp_path
   assert exit_info.value.code == cli.EXIT_BAD_INPUT
   captured = capsys.readouterr()
   assert "--preset" in captured.err + captured.out
+
+
+def test_every_config_field_has_help_and_train_help_shows_it(capsys, monkeypatch):
+  from focops_jax.config import FIELD_HELP
+
+  assert set(FIELD_HELP) == {f.name for f in dataclasses.fields(TrainConfig)}  # a new field needs its line
+  assert all(text.strip() for text in FIELD_HELP.values())
+  monkeypatch.setenv("COLUMNS", "400")  # wide: a help text is not wrapped mid-phrase
+  with pytest.raises(SystemExit) as exit_info:
+    cli.main(["train", "--help"])
+  assert exit_info.value.code == 0
+  words = " ".join(capsys.readouterr().out.replace("│", " ").split())  # tyro may put the help under its flag
+  for name in ("lam", "nu_lr", "minibatch_size", "cg_damping"):
+    flag = "--" + name.replace("_", "-")
+    assert re.search(f"{flag} \\S+ {re.escape(FIELD_HELP[name])}", words), (flag, words)
