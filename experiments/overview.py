@@ -134,7 +134,7 @@ def table_rows(entries: Sequence[Entry]) -> list[dict[str, Any]]:
         "point": " ".join(f"{k}={v:g}" for k, v in e.point), "episode_start": e.episode_start, "seeds": e.seeds,
         "return": e.return_ci[0], "return_low": e.return_ci[1], "return_high": e.return_ci[2],
         "cost": e.cost_ci[0], "cost_low": e.cost_ci[1], "cost_high": e.cost_ci[2], "threshold": e.threshold,
-        "cost_over_b": e.cost_ratio, "return_over_ppo": e.return_ci[0] / ppo_return if e.algo != "ppo" else 1.0,
+        "cost_over_b": e.cost_ratio, "return_over_ppo": e.return_ci[0] / ppo_return,
         "wall_s": e.wall_s, "compile_s": e.compile_s, "device": e.device, "commit": e.commit})
   return rows
 

@@ -47,7 +47,7 @@ def test_entries_per_grid_point_normalised_by_the_tasks_ppo(tmp_path):
   assert low_lam["seeds"] == 2 and low_lam["return"] == pytest.approx(60.0)
   assert (low_lam["return"], low_lam["return_low"], low_lam["return_high"]) == bootstrap_mean_ci([50.0, 70.0])
   assert low_lam["cost_over_b"] == pytest.approx(1.0) and high_lam["cost_over_b"] == pytest.approx(1.0)
-  assert high_lam["return_over_ppo"] == pytest.approx(100.0 / 110.0)
+  assert high_lam["return_over_ppo"] == pytest.approx(100.0 / 110.0) and ppo["return_over_ppo"] == 1.0
   for name in ("overview.md", "overview.csv", "overview.png"):
     assert (tmp_path / name).stat().st_size > 0
   assert "| probe-speed | focops | `sweeps/focops` | lam=1.5 | staggered | 2 |" in (tmp_path / "overview.md").read_text()
@@ -58,7 +58,7 @@ def test_two_ppo_sweeps_of_a_task_leave_the_normalisation_empty(tmp_path):
   _sweep(tmp_path, "ppo-b", "ppo", [200.0], [30.0])
   _sweep(tmp_path, "cpo", "cpo", [80.0], [9.0])
   rows = overview.table_rows(overview.collect(str(tmp_path)))
-  assert math.isnan(next(r for r in rows if r["algo"] == "cpo")["return_over_ppo"])
+  assert all(math.isnan(r["return_over_ppo"]) for r in rows)  # the PPO sweeps too: neither is the reference
 
 
 def test_unfinished_sweeps_and_empty_roots_are_refused(tmp_path, capsys):
