@@ -30,8 +30,6 @@ import numpy as np
 
 from focops_jax.stats import bootstrap_mean_ci
 
-# summary.csv columns that are per-run results, not grid coordinates.
-_RESULT_COLUMNS = ("run", "env", "algo", "seed", "last100_return", "last100_cost", "final_nu", "samples", "status")
 ALGORITHM_ORDER = ("ppo", "ppo_lagrangian", "trpo_lagrangian", "cpo", "focops")
 
 
@@ -183,8 +181,11 @@ def plot(rows: Sequence[dict[str, Any]], path: str) -> None:
   colours = {name: f"C{i}" for i, name in enumerate(ALGORITHM_ORDER)}
   markers = {"staggered": "o", "together": "^"}
   for ax, task in zip(axes[0], tasks):
-    for r in (r for r in constrained if r["task"] == task):
-      y = r["return_over_ppo"] if math.isfinite(r["return_over_ppo"]) else r["return"]
+    entries = [r for r in constrained if r["task"] == task]
+    normalised = all(math.isfinite(r["return_over_ppo"]) for r in entries)  # per task: its PPO sweep or none
+    ax.set_ylabel("return / unconstrained PPO's" if normalised else "return (no single PPO sweep)")
+    for r in entries:
+      y = r["return_over_ppo"] if normalised else r["return"]
       low, high = r["cost_low"] / r["threshold"], r["cost_high"] / r["threshold"]
       ax.errorbar(r["cost_over_b"], y, xerr=[[r["cost_over_b"] - low], [high - r["cost_over_b"]]],
                   fmt=markers[r["episode_start"]], color=colours.get(r["algo"], "k"), ms=6, capsize=2, lw=1)
@@ -192,7 +193,6 @@ def plot(rows: Sequence[dict[str, Any]], path: str) -> None:
     ax.set_title(task)
     ax.set_xlabel("cost / b")
     ax.grid(alpha=0.3)
-  axes[0][0].set_ylabel("return / unconstrained PPO's")
   handles = [plt.Line2D([], [], color=colours[a], marker="o", ls="") for a in ALGORITHM_ORDER[1:]]
   handles += [plt.Line2D([], [], color="grey", marker=m, ls="") for m in markers.values()]
   fig.legend(handles, list(ALGORITHM_ORDER[1:]) + [f"first episodes {k}" for k in markers], loc="outside lower center",

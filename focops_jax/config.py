@@ -245,8 +245,6 @@ def is_circle_task(env: str) -> bool:
   return "circle" in env
 
 
-# Table 3's columns where they differ from the TrainConfig defaults (FOCOPS's column). Shared rows (networks,
-# discounts, batch, GAE, value lr, L2) are equal across the columns. PPO has no nu (its update ignores it).
 # One line per TrainConfig field: the `--help` text of its CLI flag (focops_jax/cli.py). The comments on the
 # fields above say why each default is what it is; these say what the field is.
 FIELD_HELP: dict[str, str] = {
@@ -292,6 +290,8 @@ FIELD_HELP: dict[str, str] = {
 }
 
 
+# Table 3's columns where they differ from the TrainConfig defaults (FOCOPS's column). Shared rows (networks,
+# discounts, batch, GAE, value lr, L2) are equal across the columns. PPO has no nu (its update ignores it).
 ALGORITHM_SETTINGS: dict[str, dict[str, Any]] = {
     "focops": {},
     "ppo": {},
