@@ -80,3 +80,21 @@ def test_an_unknown_study_input_fails_with_a_message(tmp_path, capsys):
   with pytest.raises(SystemExit):
     paper.main(["figure1", "--seeds", "0"])
   assert paper.main(["figure3", "--out", str(tmp_path), "--envs", "hopper-speed", "--build-only"]) in (0, 2)
+
+
+def test_the_committed_table4_chose_each_algorithms_best_feasible_seed():
+  """results/cpu-2core/table4.json (expensive to rebuild: it plays 400 episodes) names, per algorithm, the
+  run its committed sweep says is the best within the bound."""
+  results = os.path.join(os.path.dirname(__file__), "..", "results", "cpu-2core")
+  with open(os.path.join(results, "table4.json")) as f:
+    rows = json.load(f)["rows"]
+  assert {row["algo"] for row in rows} == set(paper.CONSTRAINED_ALGOS)
+  for row in rows:
+    runs = paper.read_sweep(paper.SweepSpec(row["env"], row["algo"], "default").folder(results))
+    final_return, final_cost = runs.last100("episode_return"), runs.last100(runs.cost_key)
+    feasible = np.flatnonzero(final_cost <= runs.threshold)
+    assert row["feasible_seeds"] == feasible.size > 0
+    assert row["run"] == feasible[np.argmax(final_return[feasible])]
+    assert row["threshold"] == pytest.approx(runs.threshold)
+    mean, low, high = row["reward"]
+    assert low <= mean <= high
