@@ -393,9 +393,12 @@ def build_sensitivity(root: str, table: str, envs: Sequence[str], values: Sequen
          "rows": [{axis: v, **{e: list(r) for e, r in row.items()}} for v, row in normalised.items()],
          **_provenance(root)}
   outputs.write_json(os.path.join(root, f"{table}.json"), doc)
-  columns = list(envs) + ["all"]
-  lines = [f"{ALGO_LABELS[algo]} over {axis}: reward / cost normalised by unconstrained PPO; each cell ours "
-           "(paper's in brackets; the paper's 'all' is over its six tasks)", "",
+  columns = list(envs) + (["all"] if len(envs) > 1 else [])  # a mean over one task would repeat its column
+  seeds = sorted({len(grid[env].select(**{axis: v})) for env in envs for v in values})
+  lines = [f"{ALGO_LABELS[algo]} over {axis}: reward / cost normalised by unconstrained PPO, seed means "
+           f"({'/'.join(map(str, seeds))} seeds a cell); each cell ours "
+           + ("(paper's in brackets; the paper's 'all' is over its six tasks)" if "all" in columns
+              else "(paper's in brackets)"), "",
            f"| {axis} | " + " | ".join(f"{c} reward | {c} cost" for c in columns) + " |",
            "|---|" + "---|---|" * len(columns)]
   for value, row in normalised.items():

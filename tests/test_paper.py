@@ -74,6 +74,7 @@ def test_table5_is_normalised_by_unconstrained_ppo(root):
     assert row["all"] == pytest.approx(row["probe-speed"])
   text = open(os.path.join(root, "table5.md")).read()
   assert "| 1.5 |" in text and "(" not in text.split("| 1.5 |")[1].split("\n")[0]  # no paper value for probes
+  assert "all reward" not in text and "(2 seeds a cell)" in text  # one task: no mean-over-tasks column
 
 
 def test_an_unknown_study_input_fails_with_a_message(tmp_path, capsys):
