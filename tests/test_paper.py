@@ -99,3 +99,23 @@ def test_the_committed_table4_chose_each_algorithms_best_feasible_seed():
     assert row["threshold"] == pytest.approx(runs.threshold)
     mean, low, high = row["reward"]
     assert low <= mean <= high
+
+
+@pytest.mark.parametrize("table", ["table5", "table6", "table7", "table8"])
+def test_a_committed_sensitivity_table_is_what_its_committed_sweeps_give(table, tmp_path):
+  """results/cpu-2core/tableN.json rebuilt from the committed sweep folders (a copy, so nothing is rewritten)."""
+  import shutil
+
+  results = os.path.join(os.path.dirname(__file__), "..", "results", "cpu-2core")
+  path = os.path.join(results, f"{table}.json")
+  if not os.path.exists(path):
+    pytest.skip(f"no committed {table}")
+  committed = json.load(open(path))["rows"]
+  algo, axis = paper.SENSITIVITY[table][:2]
+  envs = sorted(set(committed[0]) - {axis, "all"})
+  for spec in paper.sensitivity_specs(table, envs, [row[axis] for row in committed]):
+    shutil.copytree(spec.folder(results), spec.folder(str(tmp_path)))
+  paper.build_sensitivity(str(tmp_path), table, envs, [row[axis] for row in committed])
+  rebuilt = json.load(open(tmp_path / f"{table}.json"))["rows"]
+  assert rebuilt == committed
+  assert open(tmp_path / f"{table}.md").read() == open(os.path.join(results, f"{table}.md")).read()
