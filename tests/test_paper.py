@@ -13,6 +13,7 @@ from focops_jax import probe_envs  # noqa: F401  (registers probe-speed)
 TINY = ["--envs", "probe-speed", "--seeds", "2", "--samples", "896", "--progress-every", "7",
         "--checkpoint-every", "7", "--config", "num_envs=4", "unroll_length=16", "minibatch_size=16",
         "num_epochs=2", "critic_iterations=2"]
+RESULTS = os.path.join(os.path.dirname(__file__), "..", "results", "cpu-2core")  # the committed CPU studies
 
 
 @pytest.fixture(scope="module")
@@ -86,14 +87,13 @@ def test_an_unknown_study_input_fails_with_a_message(tmp_path, capsys):
 def test_the_committed_table4_chose_each_algorithms_best_feasible_seed():
   """results/cpu-2core/table4.json (expensive to rebuild: it plays 400 episodes) names, per algorithm, the
   run its committed sweep says is the best within the bound."""
-  results = os.path.join(os.path.dirname(__file__), "..", "results", "cpu-2core")
-  with open(os.path.join(results, "table4.json")) as f:
+  with open(os.path.join(RESULTS, "table4.json")) as f:
     rows = json.load(f)["rows"]
   assert {row["algo"] for row in rows} == set(paper.CONSTRAINED_ALGOS)
   for row in rows:
-    runs = paper.read_sweep(paper.SweepSpec(row["env"], row["algo"], "default").folder(results))
+    runs = paper.read_sweep(paper.SweepSpec(row["env"], row["algo"], "default").folder(RESULTS))
     final_return, final_cost = runs.last100("episode_return"), runs.last100(runs.cost_key)
-    feasible = np.flatnonzero(final_cost <= runs.threshold)
+    feasible = np.flatnonzero(np.isfinite(final_return) & (final_cost <= runs.threshold))
     assert row["feasible_seeds"] == feasible.size > 0
     assert row["run"] == feasible[np.argmax(final_return[feasible])]
     assert row["threshold"] == pytest.approx(runs.threshold)
@@ -106,16 +106,16 @@ def test_a_committed_sensitivity_table_is_what_its_committed_sweeps_give(table, 
   """results/cpu-2core/tableN.json rebuilt from the committed sweep folders (a copy, so nothing is rewritten)."""
   import shutil
 
-  results = os.path.join(os.path.dirname(__file__), "..", "results", "cpu-2core")
-  path = os.path.join(results, f"{table}.json")
+  path = os.path.join(RESULTS, f"{table}.json")
   if not os.path.exists(path):
     pytest.skip(f"no committed {table}")
   committed = json.load(open(path))["rows"]
-  algo, axis = paper.SENSITIVITY[table][:2]
+  axis = paper.SENSITIVITY[table][1]
   envs = sorted(set(committed[0]) - {axis, "all"})
-  for spec in paper.sensitivity_specs(table, envs, [row[axis] for row in committed]):
-    shutil.copytree(spec.folder(results), spec.folder(str(tmp_path)))
-  paper.build_sensitivity(str(tmp_path), table, envs, [row[axis] for row in committed])
+  values = [row[axis] for row in committed]
+  for spec in paper.sensitivity_specs(table, envs, values):
+    shutil.copytree(spec.folder(RESULTS), spec.folder(str(tmp_path)))
+  paper.build_sensitivity(str(tmp_path), table, envs, values)
   rebuilt = json.load(open(tmp_path / f"{table}.json"))["rows"]
   assert rebuilt == committed
-  assert open(tmp_path / f"{table}.md").read() == open(os.path.join(results, f"{table}.md")).read()
+  assert open(tmp_path / f"{table}.md").read() == open(os.path.join(RESULTS, f"{table}.md")).read()
