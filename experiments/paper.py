@@ -73,10 +73,11 @@ class Scale:
 
 # ---- running the sweeps a study needs ----
 
-def run_specs(specs: Sequence[SweepSpec], root: str, scale: Scale, log: Callable[[str], None] = print) -> None:
+def run_specs(specs: Sequence[SweepSpec], root: str, scale: Scale, log: Callable[[str], None] = print,
+              study: str = "") -> None:
   """Each spec's sweep: skipped if finished with the same identity, resumed if checkpointed, else run."""
   from experiments.sweep import run_sweep, sweep_identity
-  from focops_jax import checkpoint
+  from focops_jax import checkpoint, provenance
   from focops_jax.config import paper_config
 
   for spec in specs:
@@ -90,6 +91,12 @@ def run_specs(specs: Sequence[SweepSpec], root: str, scale: Scale, log: Callable
       log(f"{folder}: finished, read back")
       continue
     resume = checkpoint.newest_step(os.path.join(folder, "checkpoints")) is not None
+    os.makedirs(folder, exist_ok=True)
+    # The same config.toml and provenance.json as `focops sweep` writes, so a study's sweep says what ran it.
+    provenance.record_run(folder, config, study or "run_specs", {
+        "env": spec.env, "algo": spec.algo, "axes": axes, "seeds": list(seeds), "samples": scale.samples,
+        "runs_per_group": scale.runs_per_group, "config_overrides": dict(scale.config_overrides)},
+        program="python -m experiments.paper")
     log(f"{folder}: {'resuming' if resume else 'running'} {ALGO_LABELS[spec.algo]} on {spec.env}, "
         f"{len(seeds)} seeds x {scale.samples:,} samples{' over ' + str(axes) if axes else ''}")
     run_sweep(config, axes, seeds, out_dir=folder, progress_every=scale.progress_every,
@@ -465,7 +472,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 2
   if not args.build_only:
     compile_cache.enable()  # a study run again after a kill loads its sweeps' programs instead of compiling
-    run_specs(needed, args.out, scale)
+    run_specs(needed, args.out, scale, study=args.study)
   if args.study == "thresholds":
     build_thresholds(args.out, envs, write_registry=args.write_registry)
   elif args.study in ("figure1",):

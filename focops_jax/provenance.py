@@ -60,13 +60,13 @@ def config_file_record(path: str | None) -> dict[str, Any] | None:
           "text": data.decode("utf-8", errors="replace")}
 
 
-def attempt_record(command: str, args: Any) -> dict[str, Any]:
+def attempt_record(command: str, args: Any, program: str = "focops") -> dict[str, Any]:
   """This process's start: its arguments and the software and hardware it runs on."""
   arguments = dataclasses.asdict(args) if dataclasses.is_dataclass(args) else dict(args)
   config_file = arguments.get("config")
   return {
       "started_at": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-      "command": f"focops {command}",
+      "command": f"{program} {command}",
       "arguments": arguments,
       "preset": presets.chosen_preset(arguments.get("preset"), config_file),
       "config_file": config_file_record(config_file),
@@ -82,9 +82,10 @@ def attempt_record(command: str, args: Any) -> dict[str, Any]:
   }
 
 
-def record_run(run_dir: str, config: TrainConfig, command: str, args: Any) -> dict[str, Any]:
+def record_run(run_dir: str, config: TrainConfig, command: str, args: Any,
+               program: str = "focops") -> dict[str, Any]:
   """Write config.toml and provenance.json (this attempt appended to the folder's earlier ones)."""
-  attempt = attempt_record(command, args)
+  attempt = attempt_record(command, args, program)
   path = os.path.join(run_dir, PROVENANCE_FILE)
   attempts = []
   if os.path.exists(path):

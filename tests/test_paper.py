@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from experiments import paper
-from focops_jax import probe_envs  # noqa: F401  (registers probe-speed)
+from focops_jax import presets, probe_envs, provenance  # noqa: F401  (probe_envs registers probe-speed)
+from focops_jax.config import paper_config
 
 TINY = ["--envs", "probe-speed", "--seeds", "2", "--samples", "896", "--progress-every", "7",
         "--checkpoint-every", "7", "--config", "num_envs=4", "unroll_length=16", "minibatch_size=16",
@@ -38,6 +39,13 @@ def test_figure1_and_table4_from_the_same_sweeps(root, capsys):
   assert os.path.getsize(os.path.join(root, "figure1.png")) > 10_000
   rows = open(os.path.join(root, "figure1.csv")).read().splitlines()
   assert rows[0].startswith("env,line,samples,return_mean") and len(rows) == 1 + 4 * 14  # 4 algos x 14 iterations
+  for algo in paper.CONSTRAINED_ALGOS:  # each sweep records what ran it, as `focops sweep` does
+    folder = paper.SweepSpec("probe-speed", algo, "default").folder(root)
+    attempt, = json.load(open(os.path.join(folder, provenance.PROVENANCE_FILE)))["attempts"]
+    assert attempt["command"] == "python -m experiments.paper figure1" and attempt["arguments"]["algo"] == algo
+    expected = paper_config("probe-speed", algo=algo, total_samples=896, num_envs=4, unroll_length=16,
+                            minibatch_size=16, num_epochs=2, critic_iterations=2)
+    assert presets.resolve(config_file=os.path.join(folder, provenance.CONFIG_TOML)).config == expected
   capsys.readouterr()
   assert paper.main(["table4", "--out", root] + TINY) == 0
   assert "finished, read back" in capsys.readouterr().out  # Figure 1's sweeps, not rerun
