@@ -74,7 +74,7 @@ class Scale:
 # ---- running the sweeps a study needs ----
 
 def run_specs(specs: Sequence[SweepSpec], root: str, scale: Scale, log: Callable[[str], None] = print,
-              study: str = "") -> None:
+              study: str = "run_specs") -> None:
   """Each spec's sweep: skipped if finished with the same identity, resumed if checkpointed, else run."""
   from experiments.sweep import run_sweep, sweep_identity
   from focops_jax import checkpoint, provenance
@@ -93,7 +93,7 @@ def run_specs(specs: Sequence[SweepSpec], root: str, scale: Scale, log: Callable
     resume = checkpoint.newest_step(os.path.join(folder, "checkpoints")) is not None
     os.makedirs(folder, exist_ok=True)
     # The same config.toml and provenance.json as `focops sweep` writes, so a study's sweep says what ran it.
-    provenance.record_run(folder, config, study or "run_specs", {
+    provenance.record_run(folder, config, study, {
         "env": spec.env, "algo": spec.algo, "axes": axes, "seeds": list(seeds), "samples": scale.samples,
         "runs_per_group": scale.runs_per_group, "config_overrides": dict(scale.config_overrides)},
         program="python -m experiments.paper")

@@ -3,6 +3,7 @@ the App. E thresholds, Figure 1/3 curves, Table 4's seed choice and evaluation, 
 
 import json
 import os
+import shutil
 
 import numpy as np
 import pytest
@@ -112,8 +113,6 @@ def test_the_committed_table4_chose_each_algorithms_best_feasible_seed():
 @pytest.mark.parametrize("table", ["table5", "table6", "table7", "table8"])
 def test_a_committed_sensitivity_table_is_what_its_committed_sweeps_give(table, tmp_path):
   """results/cpu-2core/tableN.json rebuilt from the committed sweep folders (a copy, so nothing is rewritten)."""
-  import shutil
-
   path = os.path.join(RESULTS, f"{table}.json")
   if not os.path.exists(path):
     pytest.skip(f"no committed {table}")
