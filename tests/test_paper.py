@@ -103,9 +103,12 @@ def test_the_committed_table4_chose_each_algorithms_best_feasible_seed():
     runs = paper.read_sweep(paper.SweepSpec(row["env"], row["algo"], "default").folder(RESULTS))
     final_return, final_cost = runs.last100("episode_return"), runs.last100(runs.cost_key)
     feasible = np.flatnonzero(np.isfinite(final_return) & (final_cost <= runs.threshold))
-    assert row["feasible_seeds"] == feasible.size > 0
-    assert row["run"] == feasible[np.argmax(final_return[feasible])]
+    assert row["feasible_seeds"] == feasible.size
     assert row["threshold"] == pytest.approx(runs.threshold)
+    if feasible.size == 0:  # every seed ended over b: the cell says so and nothing was played
+      assert "run" not in row and "reward" not in row
+      continue
+    assert row["run"] == feasible[np.argmax(final_return[feasible])]
     mean, low, high = row["reward"]
     assert low <= mean <= high
 
