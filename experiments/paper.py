@@ -311,10 +311,44 @@ def _write_curves(root: str, name: str, envs: Sequence[str], series: dict) -> No
   outputs.write_atomic(os.path.join(root, f"{name}.csv"), buffer.getvalue())
 
 
-def build_table4(root: str, envs: Sequence[str], episodes: int = 10, seeds: Sequence[int] = UNSEEN_SEEDS) -> None:
+def build_table4(root: str, envs: Sequence[str], episodes: int = 10, seeds: Sequence[int] = UNSEEN_SEEDS,
+                 keep_other_tasks: bool = False) -> None:
   """App. H: per algorithm the seed with the highest last-100-episode return among those within the bound
   at the end of training; its final policy for `episodes` episodes on each unseen seed (mean action, as a
-  deployed policy acts); bootstrap mean and 95% interval over the unseen seeds of the per-seed averages."""
+  deployed policy acts); bootstrap mean and 95% interval over the unseen seeds of the per-seed averages.
+
+  `keep_other_tasks`: the rows `<root>/table4.json` already has for tasks not in `envs` stay (each still
+  checked against its sweep), so a task added later costs its own 40 evaluations, not the whole table's.
+  Every row records the commit and device that played it (`built`)."""
+  kept = _kept_table4_rows(root, envs) if keep_other_tasks else []
+  built = {k: v for k, v in _provenance(root).items() if k in ("commit", "device")}
+  rows = kept + [dict(row, built=built) for row in _table4_rows(root, envs, episodes, seeds)]
+  outputs.write_json(os.path.join(root, "table4.json"), {"study": "Table 4 (App. H)", "rows": rows,
+                                                         **_provenance(root)})
+  tasks = list(dict.fromkeys(row["env"] for row in rows))
+  lines = ["| task (b) | | " + " | ".join(f"{ALGO_LABELS[a]} (ours)" for a in CONSTRAINED_ALGOS) + " | "
+           + " | ".join(f"{ALGO_LABELS[a]} (paper)" for a in CONSTRAINED_ALGOS) + " |",
+           "|---|---|" + "---|" * (2 * len(CONSTRAINED_ALGOS))]
+  for env in tasks:
+    by_algo = {r["algo"]: r for r in rows if r["env"] == env}
+    for quantity in ("reward", "cost"):
+      ours = [_pm(by_algo[a].get(quantity)) for a in CONSTRAINED_ALGOS]
+      paper = paper_values.TABLE4.get(env, {}).get(quantity, {})
+      theirs = [f"{paper[a][0]:g} ± {paper[a][1]:g}" if a in paper else "" for a in CONSTRAINED_ALGOS]
+      head = f"{env} ({by_algo[CONSTRAINED_ALGOS[0]]['threshold']:.2f})" if quantity == "reward" else ""
+      lines.append(f"| {head} | {quantity} | " + " | ".join(ours + theirs) + " |")
+  outputs.write_atomic(os.path.join(root, "table4.md"), "\n".join(lines) + "\n\n(\"no feasible seed\" in a cell: the algorithm ended "
+              "above the bound on every seed)\n")
+
+
+def _table4_choice(runs: Any) -> tuple[int, int | None]:
+  """(number of seeds that ended within b, the run index of the best of them or None)."""
+  final_return, final_cost = runs.last100("episode_return"), runs.last100(runs.cost_key)
+  feasible = np.flatnonzero(np.isfinite(final_return) & (final_cost <= runs.threshold))
+  return int(feasible.size), (int(feasible[np.argmax(final_return[feasible])]) if feasible.size else None)
+
+
+def _table4_rows(root: str, envs: Sequence[str], episodes: int, seeds: Sequence[int]) -> list[dict[str, Any]]:
   from experiments.sweep import load_run_policy
   from focops_jax import evaluate
   from focops_jax.config import paper_config
@@ -324,11 +358,9 @@ def build_table4(root: str, envs: Sequence[str], episodes: int = 10, seeds: Sequ
   rows = []
   for spec in figure1_specs(envs):
     runs = read_sweep(spec.folder(root))
-    final_return, final_cost = runs.last100("episode_return"), runs.last100(runs.cost_key)
-    feasible = np.flatnonzero(np.isfinite(final_return) & (final_cost <= runs.threshold))
-    row = {"env": spec.env, "algo": spec.algo, "threshold": runs.threshold, "feasible_seeds": int(feasible.size)}
-    if feasible.size:
-      best = int(feasible[np.argmax(final_return[feasible])])
+    feasible, best = _table4_choice(runs)
+    row = {"env": spec.env, "algo": spec.algo, "threshold": runs.threshold, "feasible_seeds": feasible}
+    if best is not None:
       config = paper_config(spec.env, algo=spec.algo)
       env = env_registry.make_env(spec.env)
       networks = Networks(obs_size=int(env.observation_size), action_size=int(env.action_size),
@@ -341,21 +373,28 @@ def build_table4(root: str, envs: Sequence[str], episodes: int = 10, seeds: Sequ
       row.update(run=best, seed=int(runs.points[best]["seed"]), reward=seed_statistic(per_seed(played["return"])),
                  cost=seed_statistic(per_seed(cost)))
     rows.append(row)
-  outputs.write_json(os.path.join(root, "table4.json"), {"study": "Table 4 (App. H)", "rows": rows,
-                                                         **_provenance(root)})
-  lines = ["| task (b) | | " + " | ".join(f"{ALGO_LABELS[a]} (ours)" for a in CONSTRAINED_ALGOS) + " | "
-           + " | ".join(f"{ALGO_LABELS[a]} (paper)" for a in CONSTRAINED_ALGOS) + " |",
-           "|---|---|" + "---|" * (2 * len(CONSTRAINED_ALGOS))]
-  for env in envs:
-    by_algo = {r["algo"]: r for r in rows if r["env"] == env}
-    for quantity in ("reward", "cost"):
-      ours = [_pm(by_algo[a].get(quantity)) for a in CONSTRAINED_ALGOS]
-      paper = paper_values.TABLE4.get(env, {}).get(quantity, {})
-      theirs = [f"{paper[a][0]:g} ± {paper[a][1]:g}" if a in paper else "" for a in CONSTRAINED_ALGOS]
-      head = f"{env} ({by_algo[CONSTRAINED_ALGOS[0]]['threshold']:.2f})" if quantity == "reward" else ""
-      lines.append(f"| {head} | {quantity} | " + " | ".join(ours + theirs) + " |")
-  outputs.write_atomic(os.path.join(root, "table4.md"), "\n".join(lines) + "\n\n(\"no feasible seed\" in a cell: the algorithm ended "
-              "above the bound on every seed)\n")
+  return rows
+
+
+def _kept_table4_rows(root: str, envs: Sequence[str]) -> list[dict[str, Any]]:
+  """The committed rows of tasks not being rebuilt, each checked against its sweep as it is now: a row whose
+  sweep would choose another run (or has another bound) is stale and must be rebuilt, not kept."""
+  path = os.path.join(root, "table4.json")
+  if not os.path.exists(path):
+    return []
+  doc = _read_json(path)
+  kept = []
+  for row in doc["rows"]:
+    if row["env"] in envs:
+      continue
+    runs = read_sweep(SweepSpec(row["env"], row["algo"], "default").folder(root))
+    feasible, best = _table4_choice(runs)
+    if (feasible, best) != (row["feasible_seeds"], row.get("run")) or not math.isclose(row["threshold"], runs.threshold):
+      raise ValueError(f"{path}: the {row['env']} {row['algo']} row no longer matches its sweep (it chose run "
+                       f"{row.get('run')} of {row['feasible_seeds']} feasible; the sweep gives {best} of {feasible}): "
+                       f"rebuild it with --envs {row['env']}")
+    kept.append(dict(row, built=row.get("built", {"commit": doc.get("commit"), "device": doc.get("device")})))
+  return kept
 
 
 def _pm(stat: Any) -> str:
@@ -454,7 +493,12 @@ def main(argv: Sequence[str] | None = None) -> int:
   parser.add_argument("--config", nargs="*", default=[], metavar="NAME=VALUE",
                       help="TrainConfig overrides for every sweep (e.g. num_envs=4 for a CPU smoke run)")
   parser.add_argument("--build-only", action="store_true", help="do not run sweeps: build from what exists")
+  parser.add_argument("--keep-other-tasks", action="store_true",
+                      help="table4: keep the rows table4.json has for tasks not in --envs (checked against their "
+                           "sweeps) and evaluate only --envs")
   args = parser.parse_args(argv)
+  if args.keep_other_tasks and args.study != "table4":
+    parser.error("--keep-other-tasks applies to table4 only")
   if args.seeds < 1 or args.samples <= 0 or not float(args.samples).is_integer():
     parser.error("--seeds must be >= 1 and --samples a positive whole number")
   default_envs = SPEED_TASKS + CIRCLE_TASKS if args.study == "figure1" else SPEED_TASKS
@@ -480,7 +524,11 @@ def main(argv: Sequence[str] | None = None) -> int:
   elif args.study == "figure3":
     build_figure3(args.out, envs)
   elif args.study == "table4":
-    build_table4(args.out, envs)
+    try:
+      build_table4(args.out, envs, keep_other_tasks=args.keep_other_tasks)
+    except ValueError as error:
+      print(f"experiments.paper table4: error: {error}", file=sys.stderr)
+      return 2
   else:
     build_sensitivity(args.out, args.study, envs, args.values)
   print(f"{args.study}: written under {args.out}", flush=True)

@@ -113,6 +113,40 @@ def test_the_committed_table4_chose_each_algorithms_best_feasible_seed():
     assert low <= mean <= high
 
 
+def _copy_table4(tmp_path) -> list[dict]:
+  """The committed table4.json and the sweep folders its rows were chosen from, copied under tmp_path."""
+  shutil.copy(os.path.join(RESULTS, "table4.json"), tmp_path / "table4.json")
+  rows = json.load(open(tmp_path / "table4.json"))["rows"]
+  for env in {row["env"] for row in rows}:
+    for spec in paper.figure1_specs([env]):
+      shutil.copytree(spec.folder(RESULTS), spec.folder(str(tmp_path)))
+  return rows
+
+
+def test_table4_keeps_the_other_tasks_rows_and_writes_the_committed_markdown(tmp_path):
+  """--keep-other-tasks with no task to evaluate: every committed row stays as it is, each with the commit and
+  device that played it, and the Markdown comes out as committed (nothing is played, so this is cheap)."""
+  committed = _copy_table4(tmp_path)
+  paper.build_table4(str(tmp_path), envs=(), keep_other_tasks=True)
+  rows = json.load(open(tmp_path / "table4.json"))["rows"]
+  assert [{k: v for k, v in row.items() if k != "built"} for row in rows] == \
+         [{k: v for k, v in row.items() if k != "built"} for row in committed]
+  assert all(set(row["built"]) == {"commit", "device"} and row["built"]["commit"] for row in rows)
+  assert open(tmp_path / "table4.md").read() == open(os.path.join(RESULTS, "table4.md")).read()
+
+
+def test_table4_refuses_to_keep_a_row_its_sweep_no_longer_gives(tmp_path):
+  rows = _copy_table4(tmp_path)
+  doc = json.load(open(tmp_path / "table4.json"))
+  stale = next(i for i, row in enumerate(rows) if row["feasible_seeds"] >= 1)
+  doc["rows"][stale]["feasible_seeds"] += 1  # as if the sweep had been rerun since the table was built
+  json.dump(doc, open(tmp_path / "table4.json", "w"))
+  with pytest.raises(ValueError, match="no longer matches its sweep"):
+    paper.build_table4(str(tmp_path), envs=(), keep_other_tasks=True)
+  with pytest.raises(SystemExit):
+    paper.main(["figure1", "--keep-other-tasks", "--build-only", "--out", str(tmp_path)])
+
+
 @pytest.mark.parametrize("table", ["table5", "table6", "table7", "table8"])
 def test_a_committed_sensitivity_table_is_what_its_committed_sweeps_give(table, tmp_path):
   """results/cpu-2core/tableN.json rebuilt from the committed sweep folders (a copy, so nothing is rewritten)."""
