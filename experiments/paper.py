@@ -387,7 +387,11 @@ def _kept_table4_rows(root: str, envs: Sequence[str]) -> list[dict[str, Any]]:
   for row in doc["rows"]:
     if row["env"] in envs:
       continue
-    runs = read_sweep(SweepSpec(row["env"], row["algo"], "default").folder(root))
+    folder = SweepSpec(row["env"], row["algo"], "default").folder(root)
+    if not os.path.exists(os.path.join(folder, "sweep.json")):
+      raise ValueError(f"{path}: the {row['env']} {row['algo']} row's sweep {folder} is missing: restore it, or "
+                       f"leave {row['env']} out of the table by rebuilding without --keep-other-tasks")
+    runs = read_sweep(folder)
     feasible, best = _table4_choice(runs)
     if (feasible, best) != (row["feasible_seeds"], row.get("run")) or not math.isclose(row["threshold"], runs.threshold):
       raise ValueError(f"{path}: the {row['env']} {row['algo']} row no longer matches its sweep (it chose run "

@@ -143,6 +143,9 @@ def test_table4_refuses_to_keep_a_row_its_sweep_no_longer_gives(tmp_path):
   json.dump(doc, open(tmp_path / "table4.json", "w"))
   with pytest.raises(ValueError, match="no longer matches its sweep"):
     paper.build_table4(str(tmp_path), envs=(), keep_other_tasks=True)
+  shutil.rmtree(paper.SweepSpec(rows[stale]["env"], rows[stale]["algo"], "default").folder(str(tmp_path)))
+  with pytest.raises(ValueError, match="is missing"):
+    paper.build_table4(str(tmp_path), envs=(), keep_other_tasks=True)
   with pytest.raises(SystemExit):
     paper.main(["figure1", "--keep-other-tasks", "--build-only", "--out", str(tmp_path)])
 
