@@ -321,10 +321,11 @@ def build_table4(root: str, envs: Sequence[str], episodes: int = 10, seeds: Sequ
   checked against its sweep), so a task added later costs its own 40 evaluations, not the whole table's.
   Every row records the commit and device that played it (`built`)."""
   kept = _kept_table4_rows(root, envs) if keep_other_tasks else []
-  built = {k: v for k, v in _provenance(root).items() if k in ("commit", "device")}
+  provenance = _provenance(root)
+  built = {k: provenance[k] for k in ("commit", "device")}
   rows = kept + [dict(row, built=built) for row in _table4_rows(root, envs, episodes, seeds)]
   outputs.write_json(os.path.join(root, "table4.json"), {"study": "Table 4 (App. H)", "rows": rows,
-                                                         **_provenance(root)})
+                                                         **provenance})
   tasks = list(dict.fromkeys(row["env"] for row in rows))
   lines = ["| task (b) | | " + " | ".join(f"{ALGO_LABELS[a]} (ours)" for a in CONSTRAINED_ALGOS) + " | "
            + " | ".join(f"{ALGO_LABELS[a]} (paper)" for a in CONSTRAINED_ALGOS) + " |",
@@ -341,7 +342,7 @@ def build_table4(root: str, envs: Sequence[str], episodes: int = 10, seeds: Sequ
               "above the bound on every seed)\n")
 
 
-def _table4_choice(runs: Any) -> tuple[int, int | None]:
+def _table4_choice(runs: SweepRuns) -> tuple[int, int | None]:
   """(number of seeds that ended within b, the run index of the best of them or None)."""
   final_return, final_cost = runs.last100("episode_return"), runs.last100(runs.cost_key)
   feasible = np.flatnonzero(np.isfinite(final_return) & (final_cost <= runs.threshold))
