@@ -50,6 +50,7 @@ class Entry:
   compile_s: float
   device: str
   commit: str
+  wall_complete: bool = True      # False: a resumed sweep from before totals were kept; wall_s is its last part
 
   @property
   def cost_ratio(self) -> float:
@@ -59,6 +60,15 @@ class Entry:
 def _read_csv(path: str) -> list[dict[str, str]]:
   with open(path, newline="") as f:
     return list(csv.DictReader(f))
+
+
+def sweep_wall_s(manifest: dict[str, Any]) -> tuple[float, bool]:
+  """(seconds, complete): a resumed sweep's wall time is that of all its processes (`wall_s_all_segments`);
+  one resumed from a checkpoint written before that was kept has only its last process's `wall_s`."""
+  total = manifest.get("wall_s_all_segments")
+  if total is not None:
+    return float(total), True
+  return float(manifest.get("wall_s", math.nan)), manifest.get("resumed_from_step") is None
 
 
 def read_folder(folder: str, root: str) -> list[Entry]:
@@ -76,6 +86,7 @@ def read_folder(folder: str, root: str) -> list[Entry]:
   groups: dict[tuple[tuple[str, float], ...], list[dict[str, str]]] = {}
   for row in rows:
     groups.setdefault(tuple((name, float(row[name])) for name in axes), []).append(row)
+  wall_s, complete = sweep_wall_s(manifest)
   entries = []
   for point, members in groups.items():
     returns = [float(r["last100_return"]) for r in members]
@@ -87,8 +98,8 @@ def read_folder(folder: str, root: str) -> list[Entry]:
         task=config["env"], algo=config["algo"], folder=os.path.relpath(folder, root), point=point,
         episode_start="staggered" if config.get("stagger_episodes") else "together", seeds=len(members),
         return_ci=bootstrap_mean_ci(returns), cost_ci=bootstrap_mean_ci(costs), threshold=thresholds.pop(),
-        wall_s=float(manifest.get("wall_s", math.nan)), compile_s=float(manifest.get("compile_s", math.nan)),
-        device=str(manifest.get("device", "?")), commit=str(manifest.get("commit", "?"))))
+        wall_s=wall_s, compile_s=float(manifest.get("compile_s", math.nan)),
+        device=str(manifest.get("device", "?")), commit=str(manifest.get("commit", "?")), wall_complete=complete))
   return entries
 
 
@@ -133,7 +144,8 @@ def table_rows(entries: Sequence[Entry]) -> list[dict[str, Any]]:
         "return": e.return_ci[0], "return_low": e.return_ci[1], "return_high": e.return_ci[2],
         "cost": e.cost_ci[0], "cost_low": e.cost_ci[1], "cost_high": e.cost_ci[2], "threshold": e.threshold,
         "cost_over_b": e.cost_ratio, "return_over_ppo": e.return_ci[0] / ppo_return,
-        "wall_s": e.wall_s, "compile_s": e.compile_s, "device": e.device, "commit": e.commit})
+        "wall_s": e.wall_s, "wall_complete": e.wall_complete, "compile_s": e.compile_s, "device": e.device,
+        "commit": e.commit})
   return rows
 
 
@@ -143,7 +155,9 @@ def markdown(rows: Sequence[dict[str, Any]], root: str) -> str:
            "Per grid point: seed mean of the last-100-episode return and cost with a 95% bootstrap interval, "
            "the cost over b, the return over the task's unconstrained PPO (Table 5's normalisation). "
            "`together`: every env's first episode started at once (all sweeps from before `stagger_episodes`); "
-           "`staggered`: the default since (docs/focops.md). Read results/README.md for what each means.", "",
+           "`staggered`: the default since (docs/focops.md). Wall time: every process of a resumed sweep; `≥`: a "
+           "resumed sweep from before that was recorded, its last process only. "
+           "Read results/README.md for what each means.", "",
            "| task | algorithm | folder | point | first episodes | seeds | return | cost | b | cost / b | "
            "return / PPO | wall s (compile) | device | commit |",
            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -152,7 +166,8 @@ def markdown(rows: Sequence[dict[str, Any]], root: str) -> str:
         f"| {r['task']} | {r['algo']} | `{r['folder']}` | {r['point']} | {r['episode_start']} | {r['seeds']} | "
         f"{_ci((r['return'], r['return_low'], r['return_high']))} | {_ci((r['cost'], r['cost_low'], r['cost_high']))} | "
         f"{r['threshold']:g} | {_ratio(r['cost_over_b'])} | {_ratio(r['return_over_ppo'])} | "
-        f"{r['wall_s']:.0f} ({r['compile_s']:.0f}) | {r['device']} | {r['commit']} |")
+        f"{'' if r['wall_complete'] else '≥ '}{r['wall_s']:.0f} ({r['compile_s']:.0f}) | {r['device']} | "
+        f"{r['commit']} |")
   return "\n".join(lines) + "\n"
 
 

@@ -214,10 +214,14 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
 
   all_metrics: list[dict[str, np.ndarray]] = []   # finished groups
   start_group, restored_state, resumed_step = 0, None, None
+  # Seconds of the earlier processes up to the checkpoint this one resumes from (time a killed process spent
+  # past its last checkpoint is redone here, so not counted); None: a checkpoint from before it was recorded.
+  earlier_s: float | None = 0.0
   if resume_meta is not None:
     template = jax.eval_shape(init_runs, grid.stack_hparams(base, groups[0]))
     restored = checkpoints.restore_newest(template, identity, log=log)
     resumed_step, meta = restored.step, restored.meta
+    earlier_s = meta.get("elapsed_s")
     group, group_iterations = int(meta["group"]), int(meta["group_iterations"])
     all_metrics = [restored.history[_group_key(g)] for g in range(group)]
     if group_iterations == num_iterations:
@@ -270,7 +274,8 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
         history = {_group_key(i): m for i, m in enumerate(all_metrics + [current])}
         checkpoints.save(g * num_iterations + done, state, history, {
             "kind": "sweep", "identity": identity, "runs_per_group": runs_per_group, "group": g,
-            "group_iterations": done, "num_groups": len(groups), "iteration": done})
+            "group_iterations": done, "num_groups": len(groups), "iteration": done,
+            "elapsed_s": None if earlier_s is None else earlier_s + time.perf_counter() - t0})
         last_saved = done
     all_metrics.append(_concat_iterations(group_chunks))
   if checkpoints is not None:
@@ -288,6 +293,7 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
     outputs.write_json(os.path.join(out_dir, "sweep.json"), outputs.run_manifest(config, {
         "axes": {k: list(v) for k, v in axes.items()}, "seeds": list(seeds), "num_runs": num_real,
         "runs_per_group": runs_per_group, "num_devices": group_devices, "wall_s": wall, "compile_s": compile_s,
+        "wall_s_all_segments": None if earlier_s is None else earlier_s + wall,
         "total_samples_all_runs": int(num_real * num_iterations * config.batch_size),
         "resumed_from_step": resumed_step,
         "failures": [{k: v for k, v in f.items() if k != "point"} for f in result.failures]}))

@@ -154,10 +154,12 @@ def train(args: TrainArgs) -> int:
   t0 = time.perf_counter()
   chunks: list[dict[str, Any]] = []
   done = 0
+  earlier_s: float | None = 0.0  # the earlier processes' seconds up to the checkpoint resumed from, as in a sweep
   if plan.resume_meta is not None:
     restored = checkpoints.restore_newest(jax.eval_shape(trainer.init, None, hparams), train_identity(config),
                                           log=lambda line: print(line, file=sys.stderr, flush=True))
     state, done = restored.state, int(restored.meta["iteration"])
+    earlier_s = restored.meta.get("elapsed_s")
     chunks.append(restored.history)
     _warn_if_versions_differ(restored.meta)
     print(f"resuming {run_dir} from its checkpoint at iteration {done} of {total}", flush=True)
@@ -200,8 +202,9 @@ def train(args: TrainArgs) -> int:
     outputs.write_metrics(run_dir, all_metrics)
     sinks.write(metrics, rate)
     if checkpoints is not None and checkpoint.checkpoint_due(done, last_saved, chunk, args.checkpoint_every, total):
-      checkpoints.save(done, state, all_metrics, {"kind": "train", "identity": train_identity(config),
-                                                  "iteration": done})
+      checkpoints.save(done, state, all_metrics, {
+          "kind": "train", "identity": train_identity(config), "iteration": done,
+          "elapsed_s": None if earlier_s is None else earlier_s + time.perf_counter() - t0})
       last_saved = done
   all_metrics = outputs.concat_metrics(chunks)
   outputs.write_metrics(run_dir, all_metrics)  # a resumed run that had nothing left to do rewrites them too
@@ -212,7 +215,8 @@ def train(args: TrainArgs) -> int:
     plotting.plot_learning_curves(all_metrics, os.path.join(run_dir, "curves.png"), threshold=threshold,
                                   cost_key=cost_key, title=f"{config.algo} on {config.env}")
   outputs.write_json(os.path.join(run_dir, "summary.json"), {
-      "wall_s": wall, "samples": int(all_metrics["samples"][-1]),
+      "wall_s": wall, "wall_s_all_segments": None if earlier_s is None else earlier_s + wall,
+      "samples": int(all_metrics["samples"][-1]),
       "final_return": ret, "final_cost": cost, "final_statistic": "mean of the last 100 finished episodes",
       "cost_threshold": threshold, "device": outputs.device_name(),
       "resumed_from_iteration": None if plan.resume_meta is None else int(plan.resume_meta["iteration"])})

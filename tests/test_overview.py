@@ -14,15 +14,16 @@ from focops_jax.stats import bootstrap_mean_ci
 RESULTS = os.path.join(os.path.dirname(__file__), "..", "results", "cpu-2core")
 
 
-def _sweep(root, name, algo, returns, costs, *, threshold=10.0, stagger=True, axis=None, status="ok"):
+def _sweep(root, name, algo, returns, costs, *, threshold=10.0, stagger=True, axis=None, status="ok", wall=None):
   folder = root / "sweeps" / name
   folder.mkdir(parents=True)
   config = {"env": "probe-speed", "algo": algo}
   if stagger is not None:  # None: a sweep from before the option existed
     config["stagger_episodes"] = stagger
   axes = {axis[0]: sorted(set(axis[1]))} if axis else {}
-  (folder / "sweep.json").write_text(json.dumps({"config": config, "axes": axes, "wall_s": 12.5, "compile_s": 2.0,
-                                                  "device": "CPU test", "commit": "abc1234"}))
+  manifest = {"config": config, "axes": axes, "wall_s": 12.5, "compile_s": 2.0, "device": "CPU test",
+              "commit": "abc1234", **(wall or {})}
+  (folder / "sweep.json").write_text(json.dumps(manifest))
   columns = ["run", "env", "algo", "cost_threshold", "seed", "last100_return", "last100_cost", "status"]
   columns += [axis[0]] if axis else []
   with open(folder / "summary.csv", "w", newline="") as f:
@@ -59,6 +60,19 @@ def test_two_ppo_sweeps_of_a_task_leave_the_normalisation_empty(tmp_path):
   _sweep(tmp_path, "cpo", "cpo", [80.0], [9.0])
   rows = overview.table_rows(overview.collect(str(tmp_path)))
   assert all(math.isnan(r["return_over_ppo"]) for r in rows)  # the PPO sweeps too: neither is the reference
+
+
+def test_a_resumed_sweeps_wall_time_covers_all_its_processes_or_is_marked_a_lower_bound(tmp_path):
+  _sweep(tmp_path, "ppo", "ppo", [100.0], [30.0], wall={"resumed_from_step": None, "wall_s_all_segments": 12.5})
+  _sweep(tmp_path, "cpo", "cpo", [80.0], [9.0], wall={"resumed_from_step": 24, "wall_s_all_segments": 40.0})
+  _sweep(tmp_path, "focops", "focops", [90.0], [9.0], wall={"resumed_from_step": 24})  # from before the total
+  rows = {r["algo"]: r for r in overview.write_overview(str(tmp_path))}
+  assert (rows["ppo"]["wall_s"], rows["ppo"]["wall_complete"]) == (12.5, True)
+  assert (rows["cpo"]["wall_s"], rows["cpo"]["wall_complete"]) == (40.0, True)
+  assert (rows["focops"]["wall_s"], rows["focops"]["wall_complete"]) == (12.5, False)
+  lines = {line.split(" | ")[1]: line for line in (tmp_path / "overview.md").read_text().splitlines()
+           if line.startswith("| probe-speed")}
+  assert "| 40 (2) |" in lines["cpo"] and "| ≥ 12 (2) |" in lines["focops"] and "| 12 (2) |" in lines["ppo"]
 
 
 def test_unfinished_sweeps_and_empty_roots_are_refused(tmp_path, capsys):

@@ -85,7 +85,7 @@ def test_train_killed_mid_run_resumes_to_the_bits_of_an_uninterrupted_run(tmp_pa
   assert not (killed / "summary.json").exists() and not (killed / "params.npz").exists()
   newest = checkpoint.newest_step(str(killed / "checkpoints"))
   assert newest is not None and 3 <= newest < iterations
-  _, history_at_kill, _ = checkpoint.Checkpointer(str(killed / "checkpoints"), read_only=True).read(newest)
+  _, history_at_kill, meta_at_kill = checkpoint.Checkpointer(str(killed / "checkpoints"), read_only=True).read(newest)
 
   code, out, err = _run(flags + ["--out", str(killed), "--resume"], tmp_path, "resumed")
   assert code == 0, err
@@ -107,6 +107,11 @@ def test_train_killed_mid_run_resumes_to_the_bits_of_an_uninterrupted_run(tmp_pa
                                   err_msg=name)
   summary = json.loads((killed / "summary.json").read_text())
   assert summary["resumed_from_iteration"] == newest and summary["samples"] == 64 * iterations
+  # Wall time: the resumed process's own, and with the killed one's up to its checkpoint (kept in it).
+  killed_s = meta_at_kill["elapsed_s"]
+  assert 0 < killed_s and summary["wall_s_all_segments"] == pytest.approx(killed_s + summary["wall_s"])
+  reference_summary = json.loads((reference / "summary.json").read_text())
+  assert reference_summary["wall_s_all_segments"] == reference_summary["wall_s"]
 
 
 def test_sweep_killed_mid_run_resumes_to_exactly_the_rows_of_an_uninterrupted_sweep(tmp_path):
@@ -121,6 +126,7 @@ def test_sweep_killed_mid_run_resumes_to_exactly_the_rows_of_an_uninterrupted_sw
   newest = checkpoint.newest_step(str(killed / "checkpoints"))
   assert newest is not None and iterations <= newest < 2 * iterations  # inside group 2
   assert not (killed / "summary.csv").exists()
+  killed_s = checkpoint.Checkpointer(str(killed / "checkpoints"), read_only=True).read_meta(newest)["elapsed_s"]
 
   code, out, err = _run(flags + ["--out", str(killed), "--resume"], tmp_path, "resumed")
   assert code == 3, err
@@ -133,6 +139,11 @@ def test_sweep_killed_mid_run_resumes_to_exactly_the_rows_of_an_uninterrupted_sw
 
   for name in ("results.csv", "summary.csv"):
     assert (killed / name).read_bytes() == (reference / name).read_bytes(), name
+  manifest = json.loads((killed / "sweep.json").read_text())
+  assert manifest["resumed_from_step"] == newest and 0 < killed_s
+  assert manifest["wall_s_all_segments"] == pytest.approx(killed_s + manifest["wall_s"])
+  reference_manifest = json.loads((reference / "sweep.json").read_text())
+  assert reference_manifest["wall_s_all_segments"] == reference_manifest["wall_s"]
   _assert_same_final_checkpoint(str(killed / "checkpoints"), str(reference / "checkpoints"))
   with open(killed / "results.csv") as f:
     rows = list(csv.DictReader(f))
