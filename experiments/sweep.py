@@ -275,7 +275,7 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
         checkpoints.save(g * num_iterations + done, state, history, {
             "kind": "sweep", "identity": identity, "runs_per_group": runs_per_group, "group": g,
             "group_iterations": done, "num_groups": len(groups), "iteration": done,
-            "elapsed_s": None if earlier_s is None else earlier_s + time.perf_counter() - t0})
+            "elapsed_s": checkpoint.elapsed_s(earlier_s, time.perf_counter() - t0)})
         last_saved = done
     all_metrics.append(_concat_iterations(group_chunks))
   if checkpoints is not None:
@@ -293,7 +293,7 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
     outputs.write_json(os.path.join(out_dir, "sweep.json"), outputs.run_manifest(config, {
         "axes": {k: list(v) for k, v in axes.items()}, "seeds": list(seeds), "num_runs": num_real,
         "runs_per_group": runs_per_group, "num_devices": group_devices, "wall_s": wall, "compile_s": compile_s,
-        "wall_s_all_segments": None if earlier_s is None else earlier_s + wall,
+        "wall_s_all_segments": checkpoint.elapsed_s(earlier_s, wall),
         "total_samples_all_runs": int(num_real * num_iterations * config.batch_size),
         "resumed_from_step": resumed_step,
         "failures": [{k: v for k, v in f.items() if k != "point"} for f in result.failures]}))

@@ -79,6 +79,13 @@ def checkpoint_due(done: int, last_saved: int, chunk: int, every: int, total: in
   return every > 0 and (done == total or done - last_saved + chunk > every)
 
 
+def elapsed_s(earlier_s: float | None, seconds: float) -> float | None:
+  """A run's wall time over all its processes: `earlier_s` (the restored checkpoint's meta["elapsed_s"], 0 for
+  a fresh run, None where the checkpoint predates that field, which leaves the total unknown) plus this
+  process's `seconds`."""
+  return None if earlier_s is None else earlier_s + seconds
+
+
 def jsonable(value: Any) -> Any:
   """Config values as JSON that compares equal after a round trip: inf/nan as strings, tuples as lists."""
   if dataclasses.is_dataclass(value) and not isinstance(value, type):

@@ -204,7 +204,7 @@ def train(args: TrainArgs) -> int:
     if checkpoints is not None and checkpoint.checkpoint_due(done, last_saved, chunk, args.checkpoint_every, total):
       checkpoints.save(done, state, all_metrics, {
           "kind": "train", "identity": train_identity(config), "iteration": done,
-          "elapsed_s": None if earlier_s is None else earlier_s + time.perf_counter() - t0})
+          "elapsed_s": checkpoint.elapsed_s(earlier_s, time.perf_counter() - t0)})
       last_saved = done
   all_metrics = outputs.concat_metrics(chunks)
   outputs.write_metrics(run_dir, all_metrics)  # a resumed run that had nothing left to do rewrites them too
@@ -215,7 +215,7 @@ def train(args: TrainArgs) -> int:
     plotting.plot_learning_curves(all_metrics, os.path.join(run_dir, "curves.png"), threshold=threshold,
                                   cost_key=cost_key, title=f"{config.algo} on {config.env}")
   outputs.write_json(os.path.join(run_dir, "summary.json"), {
-      "wall_s": wall, "wall_s_all_segments": None if earlier_s is None else earlier_s + wall,
+      "wall_s": wall, "wall_s_all_segments": checkpoint.elapsed_s(earlier_s, wall),
       "samples": int(all_metrics["samples"][-1]),
       "final_return": ret, "final_cost": cost, "final_statistic": "mean of the last 100 finished episodes",
       "cost_threshold": threshold, "device": outputs.device_name(),
