@@ -65,6 +65,8 @@ def test_figure1_and_table4_from_the_same_sweeps(root, capsys):
 
 
 def test_figure3_uses_the_thresholds_of_its_root(root):
+  # The thresholds study first (read back when the first test ran it here), so this test stands alone.
+  assert paper.main(["thresholds", "--out", root] + TINY) == 0
   assert paper.main(["figure3", "--out", root] + TINY) == 0
   thresholds = paper.calibrated_thresholds("probe-speed", os.path.join(root, "thresholds.json"))
   runs = paper.read_sweep(paper.figure3_specs(["probe-speed"], root)[0].folder(root))
