@@ -211,7 +211,7 @@ def plot(rows: Sequence[dict[str, Any]], path: str) -> None:
   handles = [plt.Line2D([], [], color=colours[a], marker="o", ls="") for a in ALGORITHM_ORDER[1:]]
   handles += [plt.Line2D([], [], color="grey", marker=m, ls="") for m in markers.values()]
   fig.legend(handles, list(ALGORITHM_ORDER[1:]) + [f"first episodes {k}" for k in markers], loc="outside lower center",
-             ncol=len(handles), fontsize=8)
+             ncol=min(len(handles), 2 * len(tasks)), fontsize=8)  # a narrow figure wraps its legend
   save_figure(fig, path)
 
 

@@ -319,7 +319,8 @@ def build_table4(root: str, envs: Sequence[str], episodes: int = 10, seeds: Sequ
 
   `keep_other_tasks`: the rows `<root>/table4.json` already has for tasks not in `envs` stay (each still
   checked against its sweep), so a task added later costs its own 40 evaluations, not the whole table's.
-  Every row records the commit and device that played it (`built`)."""
+  Every row records the commit and device that played it (`built`). An algorithm with no finished sweep in
+  `root` (a --build-only table of the algorithms that ran there) gets a "not run" row, not an error."""
   kept = _kept_table4_rows(root, envs) if keep_other_tasks else []
   provenance = _provenance(root)
   built = {k: provenance[k] for k in ("commit", "device")}
@@ -327,19 +328,23 @@ def build_table4(root: str, envs: Sequence[str], episodes: int = 10, seeds: Sequ
   outputs.write_json(os.path.join(root, "table4.json"), {"study": "Table 4 (App. H)", "rows": rows,
                                                          **provenance})
   tasks = list(dict.fromkeys(row["env"] for row in rows))
+  if not any(row.get("threshold") is not None for row in rows):
+    raise ValueError(f"no sweep of {', '.join(envs)} under {root}: nothing to build Table 4 from")
   lines = ["| task (b) | | " + " | ".join(f"{ALGO_LABELS[a]} (ours)" for a in CONSTRAINED_ALGOS) + " | "
            + " | ".join(f"{ALGO_LABELS[a]} (paper)" for a in CONSTRAINED_ALGOS) + " |",
            "|---|---|" + "---|" * (2 * len(CONSTRAINED_ALGOS))]
   for env in tasks:
     by_algo = {r["algo"]: r for r in rows if r["env"] == env}
     for quantity in ("reward", "cost"):
-      ours = [_pm(by_algo[a].get(quantity)) for a in CONSTRAINED_ALGOS]
+      ours = [_table4_cell(by_algo.get(a), quantity) for a in CONSTRAINED_ALGOS]
       paper = paper_values.TABLE4.get(env, {}).get(quantity, {})
       theirs = [f"{paper[a][0]:g} ± {paper[a][1]:g}" if a in paper else "" for a in CONSTRAINED_ALGOS]
-      head = f"{env} ({by_algo[CONSTRAINED_ALGOS[0]]['threshold']:.2f})" if quantity == "reward" else ""
+      bounds = [r["threshold"] for r in by_algo.values() if r.get("threshold") is not None]
+      head = (f"{env} ({bounds[0]:.2f})" if bounds else env) if quantity == "reward" else ""
       lines.append(f"| {head} | {quantity} | " + " | ".join(ours + theirs) + " |")
   outputs.write_atomic(os.path.join(root, "table4.md"), "\n".join(lines) + "\n\n(\"no feasible seed\" in a cell: the algorithm ended "
-              "above the bound on every seed)\n")
+              "above the bound on every seed" + ("; \"not run\": no finished sweep of it in this root" if
+                                                any(row.get("not_run") for row in rows) else "") + ")\n")
 
 
 def _table4_choice(runs: SweepRuns) -> tuple[int, int | None]:
@@ -358,6 +363,10 @@ def _table4_rows(root: str, envs: Sequence[str], episodes: int, seeds: Sequence[
 
   rows = []
   for spec in figure1_specs(envs):
+    if not os.path.exists(os.path.join(spec.folder(root), "sweep.json")):
+      # --build-only over a root where only some algorithms ran (e.g. FOCOPS alone on a GPU): the table says so
+      rows.append({"env": spec.env, "algo": spec.algo, "threshold": None, "feasible_seeds": 0, "not_run": True})
+      continue
     runs = read_sweep(spec.folder(root))
     feasible, best = _table4_choice(runs)
     row = {"env": spec.env, "algo": spec.algo, "threshold": runs.threshold, "feasible_seeds": feasible}
@@ -389,6 +398,12 @@ def _kept_table4_rows(root: str, envs: Sequence[str]) -> list[dict[str, Any]]:
     if row["env"] in envs:
       continue
     folder = SweepSpec(row["env"], row["algo"], "default").folder(root)
+    if row.get("not_run"):
+      if os.path.exists(os.path.join(folder, "sweep.json")):
+        raise ValueError(f"{path}: the {row['env']} {row['algo']} sweep {folder} has finished since the table "
+                         f"was built: rebuild it with --envs {row['env']}")
+      kept.append(row)
+      continue
     if not os.path.exists(os.path.join(folder, "sweep.json")):
       raise ValueError(f"{path}: the {row['env']} {row['algo']} row's sweep {folder} is missing: restore it, or "
                        f"leave {row['env']} out of the table by rebuilding without --keep-other-tasks")
@@ -400,6 +415,12 @@ def _kept_table4_rows(root: str, envs: Sequence[str]) -> list[dict[str, Any]]:
                        f"rebuild it with --envs {row['env']}")
     kept.append(dict(row, built=row.get("built", {"commit": doc.get("commit"), "device": doc.get("device")})))
   return kept
+
+
+def _table4_cell(row: dict[str, Any] | None, quantity: str) -> str:
+  if row is None or row.get("not_run"):
+    return "not run"
+  return _pm(row.get(quantity))
 
 
 def _pm(stat: Any) -> str:

@@ -64,6 +64,30 @@ def test_figure1_and_table4_from_the_same_sweeps(root, capsys):
   assert "FOCOPS (paper)" in open(os.path.join(root, "table4.md")).read()
 
 
+def test_table4_of_a_root_where_only_focops_ran_marks_the_others_not_run(root, tmp_path):
+  assert paper.main(["figure1", "--out", root] + TINY) == 0  # the four sweeps (read back if the test above ran)
+  focops = paper.SweepSpec("probe-speed", "focops", "default")
+  shutil.copytree(focops.folder(root), focops.folder(str(tmp_path)))
+  assert paper.main(["table4", "--out", str(tmp_path), "--build-only"] + TINY) == 0
+  rows = {r["algo"]: r for r in json.load(open(tmp_path / "table4.json"))["rows"]}
+  assert set(rows) == set(paper.CONSTRAINED_ALGOS)
+  assert all(rows[a].get("not_run") for a in paper.CONSTRAINED_ALGOS if a != "focops")
+  alone = paper._table4_rows(root, ["probe-speed"], episodes=10, seeds=paper.UNSEEN_SEEDS)
+  expected, = [r for r in alone if r["algo"] == "focops"]  # the same choice and evaluation as in the full root
+  assert {k: rows["focops"].get(k) for k in ("run", "feasible_seeds", "reward", "cost")} == \
+      json.loads(json.dumps({k: expected.get(k) for k in ("run", "feasible_seeds", "reward", "cost")}))
+  table = open(tmp_path / "table4.md").read()
+  assert table.count("not run") == 2 * 3 + 1 and "probe-speed (" in table  # 3 algorithms x 2 rows, the key
+  paper.build_table4(str(tmp_path), envs=(), keep_other_tasks=True)  # not-run rows are kept while still so
+  assert open(tmp_path / "table4.md").read() == table
+  cpo = paper.SweepSpec("probe-speed", "cpo", "default")
+  shutil.copytree(cpo.folder(root), cpo.folder(str(tmp_path)))
+  with pytest.raises(ValueError, match="has finished since"):
+    paper.build_table4(str(tmp_path), envs=(), keep_other_tasks=True)
+  shutil.rmtree(tmp_path / "sweeps")
+  assert paper.main(["table4", "--out", str(tmp_path / "empty"), "--build-only"] + TINY) == 2
+
+
 def test_figure3_uses_the_thresholds_of_its_root(root):
   # The thresholds study first (read back when the first test ran it here), so this test stands alone.
   assert paper.main(["thresholds", "--out", root] + TINY) == 0
