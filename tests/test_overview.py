@@ -12,6 +12,7 @@ from experiments import overview
 from focops_jax.stats import bootstrap_mean_ci
 
 RESULTS = os.path.join(os.path.dirname(__file__), "..", "results", "cpu-2core")
+GPU_RESULTS = os.path.join(os.path.dirname(__file__), "..", "results", "nvidia-h200")
 
 
 def _sweep(root, name, algo, returns, costs, *, threshold=10.0, stagger=True, axis=None, status="ok", wall=None):
@@ -84,11 +85,13 @@ def test_unfinished_sweeps_and_empty_roots_are_refused(tmp_path, capsys):
   assert not (tmp_path / "overview.md").exists()
 
 
-def test_the_committed_overview_is_what_the_committed_sweeps_give():
-  rows = overview.table_rows(overview.collect(RESULTS))
-  with open(os.path.join(RESULTS, "overview.csv"), newline="") as f:
+@pytest.mark.parametrize("results", [RESULTS, GPU_RESULTS], ids=["cpu-2core", "nvidia-h200"])
+def test_the_committed_overview_is_what_the_committed_sweeps_give(results):
+  rows = overview.table_rows(overview.collect(results))
+  with open(os.path.join(results, "overview.csv"), newline="") as f:
     committed = list(csv.DictReader(f))
+  name = os.path.relpath(results, os.path.join(os.path.dirname(__file__), ".."))
   assert [(r["task"], r["algo"], r["folder"]) for r in committed] == [(r["task"], r["algo"], r["folder"]) for r in rows], \
-      "results/cpu-2core/overview.* is stale: rerun python -m experiments.overview results/cpu-2core"
+      f"{name}/overview.* is stale: rerun python -m experiments.overview {name}"
   for old, new in zip(committed, rows):
     assert float(old["return"]) == pytest.approx(new["return"]) and float(old["cost"]) == pytest.approx(new["cost"])

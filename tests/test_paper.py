@@ -16,6 +16,7 @@ TINY = ["--envs", "probe-speed", "--seeds", "2", "--samples", "896", "--progress
         "--checkpoint-every", "7", "--config", "num_envs=4", "unroll_length=16", "minibatch_size=16",
         "num_epochs=2", "critic_iterations=2"]
 RESULTS = os.path.join(os.path.dirname(__file__), "..", "results", "cpu-2core")  # the committed CPU studies
+GPU_RESULTS = os.path.join(os.path.dirname(__file__), "..", "results", "nvidia-h200")  # those run on one GPU
 
 
 @pytest.fixture(scope="module")
@@ -119,14 +120,19 @@ def test_an_unknown_study_input_fails_with_a_message(tmp_path, capsys):
   assert paper.main(["figure3", "--out", str(tmp_path), "--envs", "hopper-speed", "--build-only"]) in (0, 2)
 
 
-def test_the_committed_table4_chose_each_algorithms_best_feasible_seed():
-  """results/cpu-2core/table4.json (expensive to rebuild: it plays 400 episodes) names, per algorithm, the
-  run its committed sweep says is the best within the bound."""
-  with open(os.path.join(RESULTS, "table4.json")) as f:
+@pytest.mark.parametrize("results", [RESULTS, GPU_RESULTS], ids=["cpu-2core", "nvidia-h200"])
+def test_the_committed_table4_chose_each_algorithms_best_feasible_seed(results):
+  """results/<device>/table4.json (expensive to rebuild: it plays 100 episodes a cell) names, per algorithm,
+  the run its committed sweep says is the best within the bound; a "not run" row has no sweep there."""
+  with open(os.path.join(results, "table4.json")) as f:
     rows = json.load(f)["rows"]
   assert {row["algo"] for row in rows} == set(paper.CONSTRAINED_ALGOS)
   for row in rows:
-    runs = paper.read_sweep(paper.SweepSpec(row["env"], row["algo"], "default").folder(RESULTS))
+    folder = paper.SweepSpec(row["env"], row["algo"], "default").folder(results)
+    if row.get("not_run"):
+      assert not os.path.exists(os.path.join(folder, "sweep.json")) and "reward" not in row
+      continue
+    runs = paper.read_sweep(folder)
     final_return, final_cost = runs.last100("episode_return"), runs.last100(runs.cost_key)
     feasible = np.flatnonzero(np.isfinite(final_return) & (final_cost <= runs.threshold))
     assert row["feasible_seeds"] == feasible.size
