@@ -325,11 +325,11 @@ def build_table4(root: str, envs: Sequence[str], episodes: int = 10, seeds: Sequ
   provenance = _provenance(root)
   built = {k: provenance[k] for k in ("commit", "device")}
   rows = kept + [dict(row, built=built) for row in _table4_rows(root, envs, episodes, seeds)]
+  if not any(row.get("threshold") is not None for row in rows):
+    raise ValueError(f"no sweep of {', '.join(envs)} under {root}: nothing to build Table 4 from")
   outputs.write_json(os.path.join(root, "table4.json"), {"study": "Table 4 (App. H)", "rows": rows,
                                                          **provenance})
   tasks = list(dict.fromkeys(row["env"] for row in rows))
-  if not any(row.get("threshold") is not None for row in rows):
-    raise ValueError(f"no sweep of {', '.join(envs)} under {root}: nothing to build Table 4 from")
   lines = ["| task (b) | | " + " | ".join(f"{ALGO_LABELS[a]} (ours)" for a in CONSTRAINED_ALGOS) + " | "
            + " | ".join(f"{ALGO_LABELS[a]} (paper)" for a in CONSTRAINED_ALGOS) + " |",
            "|---|---|" + "---|" * (2 * len(CONSTRAINED_ALGOS))]

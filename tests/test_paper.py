@@ -87,6 +87,7 @@ def test_table4_of_a_root_where_only_focops_ran_marks_the_others_not_run(root, t
     paper.build_table4(str(tmp_path), envs=(), keep_other_tasks=True)
   shutil.rmtree(tmp_path / "sweeps")
   assert paper.main(["table4", "--out", str(tmp_path / "empty"), "--build-only"] + TINY) == 2
+  assert not (tmp_path / "empty" / "table4.json").exists()  # refused before anything is written
 
 
 def test_figure3_uses_the_thresholds_of_its_root(root):
