@@ -249,12 +249,17 @@ def figure1_specs(envs: Sequence[str]) -> list[SweepSpec]:
 
 def build_figure1(root: str, envs: Sequence[str], name: str = "figure1") -> None:
   """Learning curves per task: bootstrap mean and 95% band over seeds of the last-100-episode return and
-  cost, per algorithm, threshold drawn; CSV of the same numbers."""
+  cost, per algorithm, threshold drawn; CSV of the same numbers. An algorithm with no finished sweep in
+  `root` (--build-only where only some ran) is left out of its panel, as Table 4 marks it "not run"."""
   series = {}
   for spec in figure1_specs(envs):
+    if not os.path.exists(os.path.join(spec.folder(root), "sweep.json")):
+      continue
     runs = read_sweep(spec.folder(root))
     series[(spec.env, ALGO_LABELS[spec.algo])] = (runs.metrics["samples"][0], curve_band(runs.curve("episode_return")),
                                                    curve_band(runs.curve(runs.cost_key)), runs.threshold)
+  if not series:
+    raise ValueError(f"no finished sweep of {', '.join(envs)} under {root}: nothing to draw Figure 1 from")
   _write_curves(root, name, envs, series)
 
 
@@ -546,7 +551,11 @@ def main(argv: Sequence[str] | None = None) -> int:
   if args.study == "thresholds":
     build_thresholds(args.out, envs, write_registry=args.write_registry)
   elif args.study in ("figure1",):
-    build_figure1(args.out, envs)
+    try:
+      build_figure1(args.out, envs)
+    except ValueError as error:
+      print(f"experiments.paper figure1: error: {error}", file=sys.stderr)
+      return 2
   elif args.study == "figure3":
     build_figure3(args.out, envs)
   elif args.study == "table4":

@@ -65,7 +65,7 @@ def test_figure1_and_table4_from_the_same_sweeps(root, capsys):
   assert "FOCOPS (paper)" in open(os.path.join(root, "table4.md")).read()
 
 
-def test_table4_of_a_root_where_only_focops_ran_marks_the_others_not_run(root, tmp_path):
+def test_table4_and_figure1_of_a_root_where_only_focops_ran(root, tmp_path):
   assert paper.main(["figure1", "--out", root] + TINY) == 0  # the four sweeps (read back if the test above ran)
   focops = paper.SweepSpec("probe-speed", "focops", "default")
   shutil.copytree(focops.folder(root), focops.folder(str(tmp_path)))
@@ -79,6 +79,9 @@ def test_table4_of_a_root_where_only_focops_ran_marks_the_others_not_run(root, t
       json.loads(json.dumps({k: expected.get(k) for k in ("run", "feasible_seeds", "reward", "cost")}))
   table = open(tmp_path / "table4.md").read()
   assert table.count("not run") == 2 * 3 + 1 and "probe-speed (" in table  # 3 algorithms x 2 rows, the key
+  assert paper.main(["figure1", "--out", str(tmp_path), "--build-only"] + TINY) == 0  # FOCOPS's curves alone
+  lines = open(tmp_path / "figure1.csv").read().splitlines()[1:]
+  assert len(lines) == 14 and all(line.split(",")[1] == "FOCOPS" for line in lines)
   paper.build_table4(str(tmp_path), envs=(), keep_other_tasks=True)  # not-run rows are kept while still so
   assert open(tmp_path / "table4.md").read() == table
   cpo = paper.SweepSpec("probe-speed", "cpo", "default")
@@ -88,6 +91,7 @@ def test_table4_of_a_root_where_only_focops_ran_marks_the_others_not_run(root, t
   shutil.rmtree(tmp_path / "sweeps")
   assert paper.main(["table4", "--out", str(tmp_path / "empty"), "--build-only"] + TINY) == 2
   assert not (tmp_path / "empty" / "table4.json").exists()  # refused before anything is written
+  assert paper.main(["figure1", "--out", str(tmp_path / "empty"), "--build-only"] + TINY) == 2
 
 
 def test_figure3_uses_the_thresholds_of_its_root(root):
