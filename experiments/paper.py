@@ -60,6 +60,10 @@ class SweepSpec:
   def folder(self, root: str) -> str:
     return os.path.join(root, "sweeps", f"{self.env}-{self.algo}-{self.tag}")
 
+  def finished(self, root: str) -> bool:
+    """Whether the sweep ran to its end in `root` (run_sweep writes sweep.json last)."""
+    return os.path.exists(os.path.join(self.folder(root), "sweep.json"))
+
 
 @dataclasses.dataclass(frozen=True)
 class Scale:
@@ -253,7 +257,7 @@ def build_figure1(root: str, envs: Sequence[str], name: str = "figure1") -> None
   `root` (--build-only where only some ran) is left out of its panel, as Table 4 marks it "not run"."""
   series = {}
   for spec in figure1_specs(envs):
-    if not os.path.exists(os.path.join(spec.folder(root), "sweep.json")):
+    if not spec.finished(root):
       continue
     runs = read_sweep(spec.folder(root))
     series[(spec.env, ALGO_LABELS[spec.algo])] = (runs.metrics["samples"][0], curve_band(runs.curve("episode_return")),
@@ -330,7 +334,7 @@ def build_table4(root: str, envs: Sequence[str], episodes: int = 10, seeds: Sequ
   provenance = _provenance(root)
   built = {k: provenance[k] for k in ("commit", "device")}
   rows = kept + [dict(row, built=built) for row in _table4_rows(root, envs, episodes, seeds)]
-  if not any(row.get("threshold") is not None for row in rows):
+  if all(row.get("not_run") for row in rows):
     raise ValueError(f"no sweep of {', '.join(envs)} under {root}: nothing to build Table 4 from")
   outputs.write_json(os.path.join(root, "table4.json"), {"study": "Table 4 (App. H)", "rows": rows,
                                                          **provenance})
@@ -368,7 +372,7 @@ def _table4_rows(root: str, envs: Sequence[str], episodes: int, seeds: Sequence[
 
   rows = []
   for spec in figure1_specs(envs):
-    if not os.path.exists(os.path.join(spec.folder(root), "sweep.json")):
+    if not spec.finished(root):
       # --build-only over a root where only some algorithms ran (e.g. FOCOPS alone on a GPU): the table says so
       rows.append({"env": spec.env, "algo": spec.algo, "threshold": None, "feasible_seeds": 0, "not_run": True})
       continue
@@ -402,14 +406,15 @@ def _kept_table4_rows(root: str, envs: Sequence[str]) -> list[dict[str, Any]]:
   for row in doc["rows"]:
     if row["env"] in envs:
       continue
-    folder = SweepSpec(row["env"], row["algo"], "default").folder(root)
+    spec = SweepSpec(row["env"], row["algo"], "default")
+    folder = spec.folder(root)
     if row.get("not_run"):
-      if os.path.exists(os.path.join(folder, "sweep.json")):
+      if spec.finished(root):
         raise ValueError(f"{path}: the {row['env']} {row['algo']} sweep {folder} has finished since the table "
                          f"was built: rebuild it with --envs {row['env']}")
       kept.append(row)
       continue
-    if not os.path.exists(os.path.join(folder, "sweep.json")):
+    if not spec.finished(root):
       raise ValueError(f"{path}: the {row['env']} {row['algo']} row's sweep {folder} is missing: restore it, or "
                        f"leave {row['env']} out of the table by rebuilding without --keep-other-tasks")
     runs = read_sweep(folder)
