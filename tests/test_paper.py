@@ -133,11 +133,11 @@ def test_the_committed_table4_chose_each_algorithms_best_feasible_seed(results):
     rows = json.load(f)["rows"]
   assert {row["algo"] for row in rows} == set(paper.CONSTRAINED_ALGOS)
   for row in rows:
-    folder = paper.SweepSpec(row["env"], row["algo"], "default").folder(results)
+    spec = paper.SweepSpec(row["env"], row["algo"], "default")
     if row.get("not_run"):
-      assert not os.path.exists(os.path.join(folder, "sweep.json")) and "reward" not in row
+      assert not spec.finished(results) and "reward" not in row
       continue
-    runs = paper.read_sweep(folder)
+    runs = paper.read_sweep(spec.folder(results))
     final_return, final_cost = runs.last100("episode_return"), runs.last100(runs.cost_key)
     feasible = np.flatnonzero(np.isfinite(final_return) & (final_cost <= runs.threshold))
     assert row["feasible_seeds"] == feasible.size
