@@ -33,7 +33,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from experiments import paper_values
-from focops_jax import compile_cache, outputs
+from focops_jax import compile_cache, interrupt, outputs
 from focops_jax.plotting import save_figure
 from focops_jax.stats import bootstrap_mean_ci
 
@@ -552,7 +552,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 2
   if not args.build_only:
     compile_cache.enable()  # a study run again after a kill loads its sweeps' programs instead of compiling
-    run_specs(needed, args.out, scale, study=args.study)
+    try:
+      with interrupt.graceful():  # SIGTERM / Ctrl-C: the sweep in flight checkpoints, the study stops
+        run_specs(needed, args.out, scale, study=args.study)
+    except interrupt.Stopped as stopped:
+      print(f"experiments.paper {args.study}: stopped on a signal at {stopped.where}; run the same command "
+            "again to go on", file=sys.stderr, flush=True)
+      return interrupt.EXIT_STOPPED
   if args.study == "thresholds":
     build_thresholds(args.out, envs, write_registry=args.write_registry)
   elif args.study in ("figure1",):

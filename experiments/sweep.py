@@ -16,7 +16,8 @@ With `checkpoint_every` > 0 the group's state and every metric so far are checkp
 `<out_dir>/checkpoints` at least every that many iterations and after each group; `resume=True` continues
 from the newest complete one and ends with exactly the files of an uninterrupted sweep. A run whose
 results turn non-finite is frozen by the trainer's guard while the others go on; `SweepResult.failures`
-lists it.
+lists it. Once `focops_jax.interrupt.requested()` (SIGTERM or Ctrl-C under `interrupt.graceful()`), the sweep
+checkpoints after the chunk in flight and raises `interrupt.Stopped`.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ import jax
 import numpy as np
 
 from experiments import grid
-from focops_jax import checkpoint, outputs
+from focops_jax import checkpoint, interrupt, outputs
 from focops_jax.config import TRACED_FIELDS, TrainConfig
 from focops_jax.stats import last_episodes_mean  # noqa: F401  (also imported from here)
 from focops_jax.train import make_train, nonfinite_quantities
@@ -270,13 +271,21 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
         outputs.save_params(os.path.join(out_dir, POLICIES_DIR, f"{_group_key(g)}.npz"),
                             jax.device_get(jax.vmap(trainer.policy_params)(state)))
       due = checkpoint.checkpoint_due(done, last_saved, chunk, checkpoint_every, num_iterations)
-      if checkpoints is not None and due:
+      stopping = interrupt.requested() and not (g == len(groups) - 1 and done >= num_iterations)
+      if checkpoints is not None and (due or stopping):
         history = {_group_key(i): m for i, m in enumerate(all_metrics + [current])}
         checkpoints.save(g * num_iterations + done, state, history, {
             "kind": "sweep", "identity": identity, "runs_per_group": runs_per_group, "group": g,
             "group_iterations": done, "num_groups": len(groups), "iteration": done,
             "elapsed_s": checkpoint.elapsed_s(earlier_s, time.perf_counter() - t0)})
         last_saved = done
+      if stopping:
+        if checkpoints is not None:
+          checkpoints.close()
+        resumable = (f"checkpoint step {g * num_iterations + done} in {checkpoints.directory}; --resume continues"
+                     if checkpoints is not None else "no checkpoint (checkpoint_every 0): a rerun starts over")
+        raise interrupt.Stopped(f"group {g + 1}/{len(groups)} iteration {done}/{num_iterations} "
+                                f"({out_dir}/results.csv holds the iterations so far; {resumable})")
     all_metrics.append(_concat_iterations(group_chunks))
   if checkpoints is not None:
     checkpoints.close()

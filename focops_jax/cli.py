@@ -3,8 +3,10 @@
 Training runs as one compiled program per chunk of iterations (the same program is reused for every
 chunk), so the host only prints progress and writes files between chunks. Every file is written atomically;
 the whole training state is checkpointed every `--checkpoint-every` iterations and `--resume` continues a
-killed run or sweep, bit for bit on the same device (docs/reliability.md). Exit codes: 0 done,
-2 bad input (nothing computed), 3 a run became non-finite (frozen; the last good checkpoint is kept).
+killed run or sweep, bit for bit on the same device (docs/reliability.md); SIGTERM or Ctrl-C stops a run
+or sweep after the chunk in flight, with a checkpoint (focops_jax/interrupt.py). Exit codes: 0 done,
+2 bad input (nothing computed), 3 a run became non-finite (frozen; the last good checkpoint is kept),
+4 stopped by a signal (checkpointed: --resume continues).
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from typing import Annotated, Any, Optional
 
 import tyro
 
-from focops_jax import compile_cache, presets
+from focops_jax import compile_cache, interrupt, presets
 from focops_jax.config import FIELD_HELP, TrainConfig, paper_config
 
 # Every TrainConfig field except `env` becomes an optional flag; unset flags keep the preset's or the config
@@ -74,7 +76,8 @@ class TrainArgs:
   overrides: tyro.conf.OmitArgPrefixes[TrainOverrides] = dataclasses.field(default_factory=TrainOverrides)
 
 
-# Exit codes: bad input (argparse's own code), and a run stopped by the non-finite guard.
+# Exit codes: bad input (argparse's own code), and a run stopped by the non-finite guard; a signal's is
+# interrupt.EXIT_STOPPED.
 EXIT_BAD_INPUT = 2
 EXIT_NONFINITE = 3
 
@@ -201,11 +204,22 @@ def train(args: TrainArgs) -> int:
           flush=True)
     outputs.write_metrics(run_dir, all_metrics)
     sinks.write(metrics, rate)
-    if checkpoints is not None and checkpoint.checkpoint_due(done, last_saved, chunk, args.checkpoint_every, total):
+    stopping = interrupt.requested() and done < total
+    if checkpoints is not None and (stopping or checkpoint.checkpoint_due(done, last_saved, chunk,
+                                                                           args.checkpoint_every, total)):
       checkpoints.save(done, state, all_metrics, {
           "kind": "train", "identity": train_identity(config), "iteration": done,
           "elapsed_s": checkpoint.elapsed_s(earlier_s, time.perf_counter() - t0)})
       last_saved = done
+    if stopping:
+      sinks.close(interrupt.EXIT_STOPPED)
+      where = (f"checkpoint {os.path.join(plan.checkpoint_dir, str(done))}; --resume continues from it"
+               if checkpoints is not None else "no checkpoint (--checkpoint-every 0): a rerun starts over")
+      if checkpoints is not None:
+        checkpoints.close()
+      print(f"focops train: stopped on a signal at iteration {done} of {total}: {run_dir}/metrics.csv holds "
+            f"the iterations so far; {where}", file=sys.stderr, flush=True)
+      return interrupt.EXIT_STOPPED
   all_metrics = outputs.concat_metrics(chunks)
   outputs.write_metrics(run_dir, all_metrics)  # a resumed run that had nothing left to do rewrites them too
   wall = time.perf_counter() - t0
@@ -400,10 +414,14 @@ def sweep(args: SweepArgs) -> int:
   config, axes, seeds = sweep_plan(args)
   out = sweep_out_dir(args, config)
   provenance.record_run(out, config, "sweep", args)
-  result = run_sweep(config, axes, seeds, out_dir=out, progress_every=args.progress_every,
-                     runs_per_group=args.runs_per_group, checkpoint_every=args.checkpoint_every,
-                     resume=args.resume, num_devices=args.num_devices,
-                     log=lambda line: print(line, flush=True))
+  try:
+    result = run_sweep(config, axes, seeds, out_dir=out, progress_every=args.progress_every,
+                       runs_per_group=args.runs_per_group, checkpoint_every=args.checkpoint_every,
+                       resume=args.resume, num_devices=args.num_devices,
+                       log=lambda line: print(line, flush=True))
+  except interrupt.Stopped as stopped:
+    print(f"focops sweep: stopped on a signal at {stopped.where}", file=sys.stderr, flush=True)
+    return interrupt.EXIT_STOPPED
   if args.tensorboard:
     logging_sinks.write_sweep_tensorboard(out, result.points, result.metrics, point_label)
   print(f"done: {len(result.points)} runs in {result.wall_s:.1f} s (compile {result.compile_s:.1f} s) -> "
@@ -440,6 +458,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"focops {argv[0]}: error: {error}", file=sys.stderr)
     return EXIT_BAD_INPUT
   compile_cache.enable()  # a rerun or a --resume of the same settings loads its programs instead of compiling
+  if command in (train, sweep):  # their loops check for a stop between chunks; eval and export do not
+    with interrupt.graceful():
+      return command(args)
   return command(args)
 
 

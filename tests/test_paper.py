@@ -94,6 +94,24 @@ def test_table4_and_figure1_of_a_root_where_only_focops_ran(root, tmp_path):
   assert paper.main(["figure1", "--out", str(tmp_path / "empty"), "--build-only"] + TINY) == 2
 
 
+def test_a_study_stopped_by_a_signal_checkpoints_its_sweep_and_the_same_command_goes_on(root, tmp_path,
+                                                                                         monkeypatch, capsys):
+  from experiments import sweep as sweep_module
+  monkeypatch.setattr(sweep_module.interrupt, "requested", lambda: True)  # as after a SIGTERM: stop at once
+  assert paper.main(["thresholds", "--out", str(tmp_path)] + TINY) == 4
+  folder = paper.SweepSpec("probe-speed", "ppo", "unconstrained").folder(str(tmp_path))
+  assert "stopped on a signal at group 1/1 iteration 7/14" in capsys.readouterr().err
+  assert sorted(os.listdir(os.path.join(folder, "checkpoints"))) == ["7"]
+  assert not os.path.exists(os.path.join(folder, "sweep.json")) and not (tmp_path / "thresholds.json").exists()
+  monkeypatch.undo()
+  assert paper.main(["thresholds", "--out", str(tmp_path)] + TINY) == 0
+  assert "resuming from checkpoint step 7" in capsys.readouterr().out
+  assert paper.main(["thresholds", "--out", root] + TINY) == 0  # uninterrupted (read back if run above)
+  uninterrupted = paper.SweepSpec("probe-speed", "ppo", "unconstrained").folder(root)
+  for name in ("results.csv", "summary.csv"):
+    assert open(os.path.join(folder, name), "rb").read() == open(os.path.join(uninterrupted, name), "rb").read()
+
+
 def test_figure3_uses_the_thresholds_of_its_root(root):
   # The thresholds study first (read back when the first test ran it here), so this test stands alone.
   assert paper.main(["thresholds", "--out", root] + TINY) == 0

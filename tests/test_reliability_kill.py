@@ -155,3 +155,72 @@ def test_sweep_killed_mid_run_resumes_to_exactly_the_rows_of_an_uninterrupted_sw
   with open(killed / "summary.csv") as f:
     status = [r["status"] for r in csv.DictReader(f)]
   assert status[:2] == ["ok", "ok"] and all(s.startswith("nonfinite at iteration") for s in status[2:])
+
+
+def _signal_when(argv, tmp_path, trigger, signum=signal.SIGTERM):
+  """Start the command, send it `signum` once a line of its output satisfies `trigger`, let it end."""
+  proc = subprocess.Popen([sys.executable, "-c", RUNNER, *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                          text=True, env=_env(tmp_path))
+  lines = []
+  try:
+    for line in proc.stdout:
+      lines.append(line)
+      if trigger(line):
+        proc.send_signal(signum)
+        break
+    out, err = proc.communicate(timeout=TIMEOUT_S)
+  finally:
+    if proc.poll() is None:
+      proc.kill()
+  return proc.returncode, "".join(lines) + out, err
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_train_stopped_by_a_signal_checkpoints_where_it_stopped_and_resumes_to_the_same_bits(tmp_path, signum):
+  iterations = 30
+  flags = ["train", "--env", "probe-speed", "--num-envs", "4", "--unroll-length", "16", "--minibatch-size", "16",
+           "--num-epochs", "2", "--total-samples", str(64 * iterations), "--progress-every", "1",
+           "--checkpoint-every", "100", "--no-plot"]  # no regular checkpoint before the end
+  stopped, reference = tmp_path / "stopped", tmp_path / "reference"
+  is_progress = lambda line: line.split()[:1] and line.split()[0].isdigit()
+  code, out, err = _signal_when(flags + ["--out", str(stopped)], tmp_path,
+                                lambda line: is_progress(line) and int(line.split()[0]) >= 3, signum)
+  assert code == 4, f"{out}\n{err}"
+  assert f"{signal.Signals(signum).name}: stopping after the compiled chunk in flight" in err
+  at = int(err.split("stopped on a signal at iteration ")[1].split()[0])
+  assert 3 <= at < iterations and "--resume continues from it" in err
+  assert checkpoint.newest_step(str(stopped / "checkpoints")) == at  # saved at the stop, not before
+  assert len(json.loads((stopped / "metrics.json").read_text())["samples"]) == at
+  assert not (stopped / "summary.json").exists()
+
+  code, out, err = _run(flags + ["--out", str(stopped), "--resume"], tmp_path, "resumed")
+  assert code == 0, err
+  assert f"from its checkpoint at iteration {at} of {iterations}" in out
+  code, _, err = _run(flags + ["--out", str(reference)], tmp_path, "reference")
+  assert code == 0, err
+  assert (stopped / "metrics.csv").read_bytes() == (reference / "metrics.csv").read_bytes()
+  _assert_same_final_checkpoint(str(stopped / "checkpoints"), str(reference / "checkpoints"))
+
+
+def test_sweep_stopped_by_sigterm_checkpoints_in_its_group_and_resumes_to_the_same_rows(tmp_path):
+  iterations = 10
+  flags = ["sweep", "--env", "probe-speed", "--seeds", "3", "--samples", str(32 * iterations), "--num-envs", "2",
+           "--unroll-length", "16", "--minibatch-size", "16", "--runs-per-group", "2", "--progress-every", "1",
+           "--checkpoint-every", "100"]
+  stopped, reference = tmp_path / "stopped", tmp_path / "reference"
+  code, out, err = _signal_when(flags + ["--out", str(stopped)], tmp_path,
+                                lambda line: line.startswith("group 1/2 iter 2/"))
+  assert code == 4, f"{out}\n{err}"
+  at = int(err.split("stopped on a signal at group 1/2 iteration ")[1].split("/")[0])
+  assert 2 <= at < iterations and "--resume continues" in err
+  assert checkpoint.newest_step(str(stopped / "checkpoints")) == at
+  assert not (stopped / "sweep.json").exists() and (stopped / "results.csv").exists()
+
+  code, out, err = _run(flags + ["--out", str(stopped), "--resume"], tmp_path, "resumed")
+  assert code == 0, err
+  assert f"resuming from checkpoint step {at}: group 1/2 at iteration {at}/{iterations}" in out
+  code, _, err = _run(flags + ["--out", str(reference)], tmp_path, "reference")
+  assert code == 0, err
+  for name in ("results.csv", "summary.csv"):
+    assert (stopped / name).read_bytes() == (reference / name).read_bytes(), name
+  _assert_same_final_checkpoint(str(stopped / "checkpoints"), str(reference / "checkpoints"))

@@ -1,0 +1,69 @@
+"""Stopping a run cleanly on SIGTERM or SIGINT: finish the compiled chunk in flight, checkpoint, exit.
+
+A batch scheduler (SLURM, Kubernetes) or `timeout` sends SIGTERM before it kills; Ctrl-C sends SIGINT. With
+`graceful()` around a command, the first such signal only sets a flag: the training loop sees it after the
+chunk that is running (a compiled chunk cannot be interrupted part-way anyway), writes a checkpoint there
+and stops with `EXIT_STOPPED`, so `--resume` loses nothing. The handler then restores the signal's default
+action, so a second signal ends the process at once (losing only what came after the last checkpoint).
+
+Handlers can only be installed from the main thread; elsewhere `graceful()` leaves them alone, and whoever
+runs training loops in threads calls `request()` from its own handler.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import sys
+import threading
+from collections.abc import Iterator
+
+EXIT_STOPPED = 4  # stopped by a signal after checkpointing: `--resume` continues from where it stopped
+SIGNALS = (signal.SIGTERM, signal.SIGINT)
+
+_requested = threading.Event()
+
+
+class Stopped(Exception):
+  """Raised by a library loop (e.g. `experiments.sweep.run_sweep`) that stopped on request after `where`."""
+
+  def __init__(self, where: str):
+    super().__init__(where)
+    self.where = where
+
+
+def requested() -> bool:
+  """Whether a stop was asked for; training loops read this between compiled chunks."""
+  return _requested.is_set()
+
+
+def request() -> None:
+  _requested.set()
+
+
+def clear() -> None:
+  _requested.clear()
+
+
+def _handler(signum: int, frame) -> None:  # noqa: ARG001  (signal handler signature)
+  signal.signal(signum, signal.SIG_DFL)  # a second signal: the default action, i.e. stop at once
+  name = signal.Signals(signum).name
+  print(f"{name}: stopping after the compiled chunk in flight, with a checkpoint; send {name} again to stop "
+        "at once", file=sys.stderr, flush=True)
+  request()
+
+
+@contextlib.contextmanager
+def graceful() -> Iterator[None]:
+  """Within the block, SIGTERM / SIGINT request a stop instead of ending the process (main thread only)."""
+  if threading.current_thread() is not threading.main_thread():
+    yield
+    return
+  clear()
+  previous = {s: signal.signal(s, _handler) for s in SIGNALS}
+  try:
+    yield
+  finally:
+    for s, handler in previous.items():
+      signal.signal(s, handler)
+    clear()
