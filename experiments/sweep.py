@@ -233,6 +233,7 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
     log(f"resuming from checkpoint step {resumed_step}: group {group + 1}/{len(groups)} at iteration "
         f"{group_iterations}/{num_iterations}")
   reported: set[int] = set()
+  pace = _Pace(total=len(groups) * num_iterations)
   for g in range(start_group, len(groups)):
     group = groups[g]
     hp = place(grid.stack_hparams(base, group))
@@ -255,7 +256,8 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
       ret = [last_episodes_mean(r, e) for r, e in zip(current["episode_return"], episodes)]
       cost = [last_episodes_mean(c, e) for c, e in zip(current[cost_key], episodes)]
       log(f"group {g + 1}/{len(groups)} iter {done}/{num_iterations}: last-100-episode return {_spread(ret)}, "
-          f"cost {_spread(cost)}, nu mean {np.mean(metrics['nu'][:, -1]):.3f}, {time.perf_counter() - t0:.0f} s")
+          f"cost {_spread(cost)}, nu mean {np.mean(metrics['nu'][:, -1]):.3f}, {time.perf_counter() - t0:.0f} s"
+          f"{pace.eta(g * num_iterations + done)}")
       for r in np.flatnonzero(np.asarray(metrics["nonfinite"])[:, -1]):
         run = g * runs_per_group + int(r)
         if run < num_real and run not in reported:
@@ -321,6 +323,23 @@ def load_run_policy(out_dir: str, run: int) -> dict[str, Any]:
     flat = {name: np.asarray(npz[name][run % runs_per_group]) for name in npz.files}
   policy = {name[len("policy/"):]: value for name, value in flat.items() if name.startswith("policy/")}
   return {"policy": unflatten_params(policy), "obs_mean": flat["obs_mean"], "obs_std": flat["obs_std"]}
+
+
+class _Pace:
+  """Time left, from this process's iterations after its first chunk (which includes the compile)."""
+
+  def __init__(self, total: int):
+    self.total, self.start = total, None
+
+  def eta(self, step: int) -> str:
+    now = time.perf_counter()
+    if self.start is None:
+      self.start = (step, now)
+      return ""
+    first_step, first_t = self.start
+    if step >= self.total or step <= first_step:
+      return ""
+    return f", about {(self.total - step) * (now - first_t) / (step - first_step):.0f} s left"
 
 
 def _group_key(group: int) -> str:

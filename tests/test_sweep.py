@@ -123,3 +123,13 @@ def test_sweep_plan_parses_a_paper_style_grid():
                                              samples="1e6"))
   assert axes == {"lam": (0.1, 1.5), "nu_max": (1.0, float("inf"))}
   assert seeds == (0, 1, 2) and config.total_samples == 1_000_000
+
+
+def test_progress_eta_is_paced_by_the_chunks_after_the_first(monkeypatch):
+  from experiments import sweep as sweep_module
+  clock = iter([100.0, 130.0, 150.0])  # the first chunk (compile included) ends at 100 s
+  monkeypatch.setattr(sweep_module.time, "perf_counter", lambda: next(clock))
+  pace = sweep_module._Pace(total=40)
+  assert pace.eta(10) == ""                            # nothing to pace by yet
+  assert pace.eta(20) == ", about 60 s left"           # 10 iterations in 30 s, 20 to go
+  assert pace.eta(40) == ""                            # done
