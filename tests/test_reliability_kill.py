@@ -1,6 +1,7 @@
-"""Kill -9 and resume: `focops train` and `focops sweep` are SIGKILLed mid-run in a subprocess, resumed with
---resume, and must end with exactly the files (metrics, params, results rows, final checkpoint) of an
-uninterrupted run of the same command in another subprocess.
+"""Kill -9 (or SIGTERM / Ctrl-C) and resume: `focops train` and `focops sweep` are SIGKILLed mid-run in a
+subprocess (or stopped by a signal, checkpointing where they stop), resumed with --resume, and must end with
+exactly the files (metrics, params, results rows, final checkpoint) of an uninterrupted run of the same command
+in another subprocess.
 
 The three processes of a test share a persistent XLA compilation cache (a fresh one per test), so the
 program is compiled once; that two separate compiles give the same bits is test_reliability.py's
@@ -37,25 +38,30 @@ def _run(argv, tmp_path, name):
   return done.returncode, done.stdout, (tmp_path / f"{name}.stderr").read_text()
 
 
-def _kill_when(argv, tmp_path, trigger):
-  """Start the command, SIGKILL it as soon as a line of its output satisfies `trigger`."""
+def _signal_when(argv, tmp_path, trigger, signum=signal.SIGTERM):
+  """Start the command, send it `signum` as soon as a line of its output satisfies `trigger`, let it end.
+  Returns (exit code, stdout, stderr); stderr goes to a file so a chatty stderr cannot fill a pipe meanwhile."""
   lines = []
-  with open(tmp_path / "killed.stderr", "w") as err:
+  with open(tmp_path / "signalled.stderr", "w") as err:
     proc = subprocess.Popen([sys.executable, "-c", RUNNER, *argv], stdout=subprocess.PIPE, stderr=err, text=True,
                             env=_env(tmp_path))
     try:
       for line in proc.stdout:
         lines.append(line)
         if trigger(line):
-          proc.send_signal(signal.SIGKILL)
+          proc.send_signal(signum)
           break
-      proc.wait(timeout=TIMEOUT_S)
+      lines.append(proc.communicate(timeout=TIMEOUT_S)[0])
     finally:
       if proc.poll() is None:
         proc.kill()
-  output = "".join(lines) + (tmp_path / "killed.stderr").read_text()
-  assert proc.returncode == -signal.SIGKILL, f"the run ended before it could be killed:\n{output}"
-  return lines
+  return proc.returncode, "".join(lines), (tmp_path / "signalled.stderr").read_text()
+
+
+def _kill_when(argv, tmp_path, trigger):
+  """Start the command, SIGKILL it as soon as a line of its output satisfies `trigger`."""
+  code, out, err = _signal_when(argv, tmp_path, trigger, signal.SIGKILL)
+  assert code == -signal.SIGKILL, f"the run ended before it could be killed:\n{out}{err}"
 
 
 def _assert_same_final_checkpoint(dir_a, dir_b):
@@ -156,23 +162,6 @@ def test_sweep_killed_mid_run_resumes_to_exactly_the_rows_of_an_uninterrupted_sw
     status = [r["status"] for r in csv.DictReader(f)]
   assert status[:2] == ["ok", "ok"] and all(s.startswith("nonfinite at iteration") for s in status[2:])
 
-
-def _signal_when(argv, tmp_path, trigger, signum=signal.SIGTERM):
-  """Start the command, send it `signum` once a line of its output satisfies `trigger`, let it end."""
-  proc = subprocess.Popen([sys.executable, "-c", RUNNER, *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                          text=True, env=_env(tmp_path))
-  lines = []
-  try:
-    for line in proc.stdout:
-      lines.append(line)
-      if trigger(line):
-        proc.send_signal(signum)
-        break
-    out, err = proc.communicate(timeout=TIMEOUT_S)
-  finally:
-    if proc.poll() is None:
-      proc.kill()
-  return proc.returncode, "".join(lines) + out, err
 
 
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
