@@ -163,7 +163,6 @@ def test_sweep_killed_mid_run_resumes_to_exactly_the_rows_of_an_uninterrupted_sw
   assert status[:2] == ["ok", "ok"] and all(s.startswith("nonfinite at iteration") for s in status[2:])
 
 
-
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
 def test_train_stopped_by_a_signal_checkpoints_where_it_stopped_and_resumes_to_the_same_bits(tmp_path, signum):
   iterations = 30
