@@ -1,11 +1,16 @@
 """Env-only stepping speed of every task: `jit(vmap(step))` in a `lax.scan`, auto-reset on.
 
     python -m benchmarks.envs                       # CPU: widths 1, 8, 64
-    python -m benchmarks.envs --widths 1 64 1024 4096 16384 --steps 1000   # GPU
+    python -m benchmarks.envs --widths 1 1024 4096 16384 --steps 1000 --physics gym fast --anchors brax-ant brax-hopper
 
-Actions are fixed random vectors per env (the upper bound of training speed: no policy, no learning).
-Compile time (lower + compile) is reported apart from run time. Rows go to
-benchmarks/results/<device-slug>.json with kind "env_only".
+Actions (`--actions`): "fresh" (default) draws a new uniform random action for every env at every step, as a
+policy's exploration does, so the robots keep moving and the solver keeps working; "fixed" keeps one random
+vector per env (the robots come to rest, the solver converges early: the older rows, which overstate the bound).
+No policy, no learning: the upper bound of training speed. `--physics` measures each task under each physics
+profile (envs_mjx/physics.py). `--anchors` steps brax's own MJX robots (brax.envs "ant", "hopper", with brax's
+episode and auto-reset wrappers) with the same code in the same process: rows of kind "brax_env_only", env
+"brax-ant" / "brax-hopper". Compile time (lower + compile) is reported apart from run time. Rows go to
+benchmarks/results/<device-slug>.json with kind "env_only" and their `physics` and `actions`.
 """
 
 from __future__ import annotations
@@ -39,49 +44,89 @@ def exclusive(lock_path: str | None):
       fcntl.flock(handle, fcntl.LOCK_UN)
 
 
+ANCHORS = {"brax-ant": "ant", "brax-hopper": "hopper"}  # brax.envs names of the anchor robots
+ACTIONS = ("fresh", "fixed")
+
+
+def make_anchor(name: str, episode_length: int = 1000):
+  """brax's own MJX robot with brax's episode and auto-reset wrappers (unbatched: the caller vmaps)."""
+  from brax import envs as brax_envs
+  from brax.envs.wrappers import training as brax_wrappers
+
+  if name not in ANCHORS:
+    raise ValueError(f"unknown anchor {name!r}; anchors: {', '.join(ANCHORS)}")
+  env = brax_envs.get_environment(ANCHORS[name], backend="mjx")
+  return brax_wrappers.AutoResetWrapper(brax_wrappers.EpisodeWrapper(env, episode_length, action_repeat=1))
+
+
+def rollout_program(env, num_envs: int, num_steps: int, actions: str):
+  """(initial state, rollout): `num_steps` of `vmap(env.step)` in a scan, with fresh or fixed random actions."""
+  if actions not in ACTIONS:
+    raise ValueError(f"actions must be one of {ACTIONS}, got {actions!r}")
+  keys = jax.random.split(jax.random.key(0), num_envs)
+  shape = (num_envs, env.action_size)
+  fixed = jax.random.uniform(jax.random.key(1), shape, minval=-1.0, maxval=1.0)
+  step = jax.vmap(env.step)
+
+  def rollout(state, key):
+    def body(carry, _):
+      state, key = carry
+      key, action_key = jax.random.split(key)
+      action = fixed if actions == "fixed" else jax.random.uniform(action_key, shape, minval=-1.0, maxval=1.0)
+      state = step(state, action)
+      return (state, key), state.done.sum()
+    (state, key), dones = jax.lax.scan(body, (state, key), None, length=num_steps)
+    return state, key, dones.sum()
+
+  return jax.jit(jax.vmap(env.reset))(keys), rollout
+
+
 def prepare(name: str, num_envs: int, num_steps: int, overrides: dict | None = None,
-            full_forward_reset: bool = False, newton_loop: str | None = None) -> dict:
-  """Builds and compiles one (task, width) program: the timed part is `time_prepared`'s."""
+            full_forward_reset: bool = False, newton_loop: str | None = None, physics: str = "gym",
+            actions: str = "fresh") -> dict:
+  """Builds and compiles one (task or anchor, width) program: the timed part is `time_prepared`'s."""
+  if name in ANCHORS:
+    return _compile(make_anchor(name), num_steps, num_envs, actions,
+                    dict(kind="brax_env_only", env=name, num_envs=num_envs, num_runs=1, unroll_length=num_steps,
+                         batch_size=num_envs * num_steps, physics="brax", actions=actions))
   from focops_jax.envs import make_env  # the MJX tasks plus any registered extra env (probe envs)
 
-  env = make_env(name, **(overrides or {}))
+  overrides = dict(overrides or {})
+  if physics != "gym":
+    overrides["physics"] = physics
+  env = make_env(name, **overrides)
   if full_forward_reset:  # A/B: the auto-reset runs brax's full mjx.forward (see SafeMjxEnv.pipeline_init)
     env.unwrapped.full_forward_on_reset = True
   if newton_loop is not None:  # A/B: MJX's Newton while_loop as a fixed-length scan (SafeMjxEnv.newton_loop)
     env.unwrapped.newton_loop = newton_loop
-  keys = jax.random.split(jax.random.key(0), num_envs)
-  actions = jax.random.uniform(jax.random.key(1), (num_envs, env.action_size), minval=-1.0, maxval=1.0)
-  step = jax.vmap(env.step)
-
-  def rollout(state):
-    def body(state, _):
-      state = step(state, actions)
-      return state, state.done.sum()
-    state, dones = jax.lax.scan(body, state, None, length=num_steps)
-    return state, dones.sum()
-
-  state = jax.jit(jax.vmap(env.reset))(keys)
-  jax.block_until_ready(state)
-  t0 = time.perf_counter()
-  compiled = jax.jit(rollout).lower(state).compile()
-  compile_s = time.perf_counter() - t0
+  overrides.pop("physics", None)  # a column of its own, not an override
   tag = results_io.join_tags("full_forward_reset" if full_forward_reset else None, newton_tag(newton_loop))
   row = dict(kind="env_only", env=name, num_envs=num_envs, num_runs=1, unroll_length=num_steps,
-             batch_size=num_envs * num_steps, compile_s=compile_s,
+             batch_size=num_envs * num_steps, physics=physics, actions=actions,
              **({"env_overrides": overrides} if overrides else {}),
              **({"tag": tag} if tag else {}))
-  return dict(compiled=compiled, state=state, row=row)
+  return _compile(env, num_steps, num_envs, actions, row)
+
+
+def _compile(env, num_steps: int, num_envs: int, actions: str, row: dict) -> dict:
+  state, rollout = rollout_program(env, num_envs, num_steps, actions)
+  key = jax.random.key(2)
+  jax.block_until_ready(state)
+  t0 = time.perf_counter()
+  compiled = jax.jit(rollout).lower(state, key).compile()
+  compile_s = time.perf_counter() - t0
+  return dict(compiled=compiled, state=state, key=key, row=dict(row, compile_s=compile_s))
 
 
 def time_prepared(prepared: dict, repeats: int = 2, lock_path: str | None = None) -> dict:
-  compiled, state, row = prepared["compiled"], prepared["state"], dict(prepared["row"])
+  compiled, state, key, row = prepared["compiled"], prepared["state"], prepared["key"], dict(prepared["row"])
   with exclusive(lock_path):
-    state, _ = compiled(state)  # warm-up
+    state, key, _ = compiled(state, key)  # warm-up
     jax.block_until_ready(state)
     best = float("inf")
     for _ in range(repeats):
       t0 = time.perf_counter()
-      state, episodes = compiled(state)
+      state, key, episodes = compiled(state, key)
       jax.block_until_ready(state)
       best = min(best, time.perf_counter() - t0)
   return dict(row, steps_per_sec=row["batch_size"] / best, run_s=best, episodes_ended=int(episodes))
@@ -93,9 +138,10 @@ def newton_tag(newton_loop: str | None) -> str | None:
 
 
 def measure(name: str, num_envs: int, num_steps: int, repeats: int = 2, lock_path: str | None = None,
-            overrides: dict | None = None, full_forward_reset: bool = False, newton_loop: str | None = None) -> dict:
-  return time_prepared(prepare(name, num_envs, num_steps, overrides, full_forward_reset, newton_loop), repeats,
-                       lock_path)
+            overrides: dict | None = None, full_forward_reset: bool = False, newton_loop: str | None = None,
+            physics: str = "gym", actions: str = "fresh") -> dict:
+  return time_prepared(prepare(name, num_envs, num_steps, overrides, full_forward_reset, newton_loop, physics,
+                               actions), repeats, lock_path)
 
 
 def wait_at_barrier(spec: str, timeout_s: float) -> bool:
@@ -135,29 +181,40 @@ def main(argv=None) -> int:
                            " before timing: the timed sections then share the host with no compile")
   parser.add_argument("--barrier-timeout", type=float, default=900.0, help="seconds to wait at the barrier")
   parser.add_argument("--override", nargs="*", default=[], help="task config overrides, NAME=VALUE (in the row)")
+  parser.add_argument("--physics", nargs="*", default=["gym"], help="physics profiles to measure (gym, fast)")
+  parser.add_argument("--actions", choices=ACTIONS, default="fresh",
+                      help="a fresh random action every step (default) or one fixed random action per env")
+  parser.add_argument("--anchors", nargs="*", default=[], choices=sorted(ANCHORS),
+                      help="brax's own MJX robots stepped by the same code (rows of kind brax_env_only)")
   args = parser.parse_args(argv)
+  from envs_mjx.physics import PHYSICS
+  bad = sorted(set(args.physics) - set(PHYSICS))
+  if bad:
+    parser.error(f"--physics: unknown profile(s) {bad}; profiles: {', '.join(PHYSICS)}")
   from benchmarks.profile_iteration import _parse_overrides
   overrides = _parse_overrides(args.override)
   on_cpu = jax.devices()[0].platform == "cpu"
-  names = args.envs or list(envs_mjx.names())
+  names = list(envs_mjx.names()) if args.envs is None else args.envs
   widths = args.widths or ([1, 8, 64] if on_cpu else [1, 64, 1024, 4096, 16384])
   num_steps = args.steps or (100 if on_cpu else 1000)
   out = args.out or results_io.default_results_path()
   print(f"device: {results_io.device_name()}  steps/scan: {num_steps}  -> {out}", flush=True)
-  print(f"{'task':<18}{'num_envs':>9}{'steps/s':>14}{'compile s':>11}", flush=True)
-  settings = [(name, width) for name in names for width in widths]
-  build = lambda name, width: prepare(name, width, num_steps, overrides, args.full_forward_reset, args.newton_loop)
+  print(f"{'task':<18}{'physics':>8}{'num_envs':>9}{'steps/s':>14}{'compile s':>11}", flush=True)
+  settings = [(name, width, physics) for name in names for physics in args.physics for width in widths]
+  settings += [(name, width, "brax") for name in args.anchors for width in widths]
+  build = lambda name, width, physics: prepare(name, width, num_steps, overrides, args.full_forward_reset,
+                                               args.newton_loop, physics, args.actions)
   quiet = None
   if args.barrier:  # compile everything first; time only once every sibling process has compiled too
-    prepared = [build(name, width) for name, width in settings]
+    prepared = [build(*setting) for setting in settings]
     quiet = wait_at_barrier(args.barrier, args.barrier_timeout)
-  for i, (name, width) in enumerate(settings):
-    row = time_prepared(prepared[i] if args.barrier else build(name, width), args.repeats, args.lock)
+  for i, (name, width, physics) in enumerate(settings):
+    row = time_prepared(prepared[i] if args.barrier else build(name, width, physics), args.repeats, args.lock)
     if args.tag:  # beside prepare's own tag, so a full-forward A/B under other flags stays its own row
       row["tag"] = results_io.join_tags(row.get("tag"), args.tag)
     if quiet is not None:
       row["quiet"] = quiet  # False: the barrier timed out, so other processes may still have been compiling
-    print(f"{name:<18}{width:>9}{row['steps_per_sec']:>14,.0f}{row['compile_s']:>11.1f}", flush=True)
+    print(f"{name:<18}{physics:>8}{width:>9}{row['steps_per_sec']:>14,.0f}{row['compile_s']:>11.1f}", flush=True)
     with exclusive(args.lock):  # parallel processes share one results file
       results_io.merge_rows(out, [row])  # after each row: a killed run keeps what it measured
   return 0

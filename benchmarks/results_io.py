@@ -17,7 +17,8 @@ from typing import Any, Iterable
 import jax
 
 RESULTS_DIR = os.path.join(os.path.dirname(__file__), "results")
-ROW_KEY = ("kind", "env", "num_envs", "num_runs", "unroll_length", "num_devices")
+# physics / actions: absent (None) in rows measured before the physics profiles (gym, fixed actions).
+ROW_KEY = ("kind", "env", "num_envs", "num_runs", "unroll_length", "num_devices", "physics", "actions")
 PACKAGES = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "brax", "flax", "optax", "chex", "numpy")
 
 

@@ -4,12 +4,13 @@
     python -m benchmarks.steps_per_sec --suite smoke   # seconds; CI runs it once
 
 Rows (benchmarks/results/<device-slug>.json, see benchmarks/results_io.py):
-  env_only  jit(vmap(step)) in a scan with fixed actions and auto-reset (the upper bound)
+  env_only  jit(vmap(step)) in a scan with a fresh random action every step and auto-reset (the upper bound)
   focops    FOCOPS training: batch samples x iterations / wall time, compile excluded (KL early stop off,
             so every epoch runs and the work equals brax PPO's)
   brax_ppo  brax.training.agents.ppo.train on the same MJX task and the same num_envs, unroll length,
             minibatch count and epochs (its own 'training/sps', eval and compile excluded)
   focops rows with num_runs > 1: a vmapped grid of runs at the paper's per-run settings; aggregate steps/s
+Every row carries the task's physics profile (`--physics`, envs_mjx/physics.py).
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ class Setting:
   unroll_length: int
   num_minibatches: int
   num_epochs: int
+  physics: str = "gym"
 
   @property
   def batch_size(self) -> int:
@@ -45,7 +47,7 @@ class Setting:
 def _row(kind: str, s: Setting, steps_per_sec: float, compile_s: float, num_runs: int = 1, **extra) -> dict:
   return dict(kind=kind, env=s.env, num_envs=s.num_envs, num_runs=num_runs, unroll_length=s.unroll_length,
               batch_size=s.batch_size, num_minibatches=s.num_minibatches, num_epochs=s.num_epochs,
-              steps_per_sec=steps_per_sec, compile_s=compile_s, num_devices=1, **extra)
+              steps_per_sec=steps_per_sec, compile_s=compile_s, num_devices=1, physics=s.physics, **extra)
 
 
 def focops_config(s: Setting, iterations: int):
@@ -54,7 +56,7 @@ def focops_config(s: Setting, iterations: int):
   # delta = 1e9: no early stop, so FOCOPS does all num_epochs and its work matches brax PPO's.
   return paper_config(s.env, num_envs=s.num_envs, unroll_length=s.unroll_length,
                       minibatch_size=s.batch_size // s.num_minibatches, num_epochs=s.num_epochs,
-                      total_samples=s.batch_size * iterations, delta=1e9, eta=1e9)
+                      total_samples=s.batch_size * iterations, delta=1e9, eta=1e9, physics=s.physics)
 
 
 def measure_focops(s: Setting, iterations: int, num_runs: int = 1, lock_path: str | None = None) -> dict:
@@ -89,7 +91,7 @@ def measure_brax_ppo(s: Setting, iterations: int, lock_path: str | None = None) 
     jax.device_put_replicated = _api.device_put_replicated
   from brax.training.agents.ppo import train as ppo
 
-  env = envs_mjx.make(s.env, wrap=False)  # brax wraps the bare task with its own episode/auto-reset wrappers
+  env = envs_mjx.make(s.env, wrap=False, **({"physics": s.physics} if s.physics != "gym" else {}))  # brax wraps the bare task with its own episode/auto-reset wrappers
   sps: list[float] = []
 
   def progress(step, metrics):
@@ -149,6 +151,8 @@ def main(argv=None) -> int:
                            "scan (SafeMjxEnv.newton_loop; rows tagged newton_scan)")
   parser.add_argument("--tag", default=None,
                       help="a label kept in each row, which makes it a row of its own (e.g. the XLA flags of an A/B)")
+  parser.add_argument("--physics", choices=("gym", "fast"), default="gym",
+                      help="the MJX tasks' physics profile (envs_mjx/physics.py), kept in every row")
   args = parser.parse_args(argv)
   cfg = suite(args.suite or ("cpu" if jax.devices()[0].platform == "cpu" else "gpu"))
   for name in ("env_steps", "iterations"):
@@ -177,15 +181,15 @@ def main(argv=None) -> int:
           flush=True)
 
   for width in cfg["widths"] if args.widths is None else args.widths:
-    s = Setting(env, width, cfg["unroll"], cfg["minibatches"], cfg["epochs"])
+    s = Setting(env, width, cfg["unroll"], cfg["minibatches"], cfg["epochs"], physics=args.physics)
     if "env_only" not in args.skip:
-      record(env_bench.measure(env, width, cfg["env_steps"], lock_path=args.lock))
+      record(env_bench.measure(env, width, cfg["env_steps"], lock_path=args.lock, physics=args.physics))
     if "focops" not in args.skip:
       record(measure_focops(s, cfg["iterations"], lock_path=args.lock))
     if cfg["brax"] and "brax_ppo" not in args.skip:
       record(measure_brax_ppo(s, cfg["iterations"], lock_path=args.lock))
   if "runs" not in args.skip:
-    paper = dataclasses.replace(cfg["paper"], env=env)
+    paper = dataclasses.replace(cfg["paper"], env=env, physics=args.physics)
     for runs in cfg["runs"] if args.runs is None else args.runs:
       record(measure_focops(paper, cfg["paper_runs_iterations"], num_runs=runs, lock_path=args.lock))
   return 0

@@ -21,6 +21,8 @@ from brax.io import mjcf
 from brax.mjx import pipeline as brax_mjx_pipeline
 from mujoco import mjx
 
+from envs_mjx.physics import PHYSICS, PhysicsProfile
+
 COST_MODES = ("paper", "safety_gymnasium")
 NEWTON_LOOPS = ("while", "scan")
 
@@ -83,7 +85,10 @@ class TaskConfig:
   episode_length: int = 1000
   frame_skip: int = 1
   reset_noise_scale: float = 0.1
-  # MJX solver settings; None keeps the XML's. See docs/envs.md for why each task changes them.
+  # The physics profile (envs_mjx/physics.py): "gym" (Gymnasium's model) or "fast" (brax-like settings).
+  physics: str = "gym"
+  # MJX's Newton caps. None: the physics profile's (resolved at construction, so the config records the
+  # value in force); a profile's None keeps the XML's. See docs/envs.md for why each task changes them.
   solver_iterations: int | None = None
   ls_iterations: int | None = None
 
@@ -91,8 +96,14 @@ class TaskConfig:
   paper_threshold: ClassVar[float] = float("nan")
   velocity_limit: ClassVar[float] = float("nan")
   safety_gymnasium_threshold: ClassVar[float] = 25.0
+  physics_profiles: ClassVar[dict[str, PhysicsProfile]] = {"gym": PhysicsProfile(), "fast": PhysicsProfile()}
 
   def __post_init__(self):
+    if self.physics not in PHYSICS:
+      raise ValueError(f"physics must be one of {PHYSICS}, got {self.physics!r}")
+    for name in ("solver_iterations", "ls_iterations"):  # frozen: the profile's default resolved once, here
+      if getattr(self, name) is None:
+        object.__setattr__(self, name, getattr(self.physics_profile, name))
     if self.cost_mode not in COST_MODES:
       raise ValueError(f"cost_mode must be one of {COST_MODES}, got {self.cost_mode!r}")
     if self.cost_threshold is not None and not self.cost_threshold > 0:
@@ -111,6 +122,10 @@ class TaskConfig:
         raise ValueError(f"{name} must be None or a positive int, got {value!r}")
 
   @property
+  def physics_profile(self) -> PhysicsProfile:
+    return self.physics_profiles[self.physics]
+
+  @property
   def threshold(self) -> float:
     """The cost bound b, in the unit of `cost_mode` (see `threshold_is_discounted`)."""
     if self.cost_threshold is not None:
@@ -123,7 +138,8 @@ class TaskConfig:
 
 
 def load_mj_model(xml_path: str, config: TaskConfig) -> mujoco.MjModel:
-  model = mujoco.MjModel.from_xml_path(xml_path)
+  """The XML's model with the config's physics profile and Newton caps applied."""
+  model = config.physics_profile.apply(mujoco.MjModel.from_xml_path(xml_path))
   if config.solver_iterations is not None:
     model.opt.iterations = config.solver_iterations
   if config.ls_iterations is not None:

@@ -529,6 +529,8 @@ def main(argv: Sequence[str] | None = None) -> int:
   parser.add_argument("--config", nargs="*", default=[], metavar="NAME=VALUE",
                       help="TrainConfig overrides for every sweep (e.g. num_envs=4 for a CPU smoke run)")
   parser.add_argument("--build-only", action="store_true", help="do not run sweeps: build from what exists")
+  parser.add_argument("--physics", choices=("gym", "fast"), default="gym",
+                      help="the tasks' physics profile (docs/envs.md); give a fast study its own --out root")
   parser.add_argument("--keep-other-tasks", action="store_true",
                       help="table4: keep the rows table4.json has for tasks not in --envs (checked against their "
                            "sweeps) and evaluate only --envs")
@@ -541,7 +543,8 @@ def main(argv: Sequence[str] | None = None) -> int:
   envs = tuple(args.envs or default_envs)
   scale = Scale(seeds=args.seeds, samples=int(args.samples), runs_per_group=args.runs_per_group,
                 progress_every=args.progress_every, checkpoint_every=args.checkpoint_every,
-                config_overrides=tuple(_parse_override(item, parser) for item in args.config))
+                config_overrides=tuple(_parse_override(item, parser) for item in args.config)
+                + ((("physics", args.physics),) if args.physics != "gym" else ()))
   try:
     specs = {"thresholds": lambda: thresholds_specs(envs), "figure1": lambda: figure1_specs(envs),
              "figure3": lambda: figure3_specs(envs, args.out), "table4": lambda: figure1_specs(envs)}

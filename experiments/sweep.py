@@ -61,8 +61,11 @@ class SweepResult:
 
 
 def sweep_identity(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: Sequence[int]) -> dict[str, Any]:
-  """What a sweep checkpoint must match to be resumed: the config, the axes and the seeds."""
-  return {"kind": "sweep", "config": config, "axes": {k: [float(v) for v in vs] for k, vs in axes.items()},
+  """What a sweep checkpoint must match to be resumed: the config (`config.identity_fields`), the axes and the
+  seeds."""
+  from focops_jax.config import identity_fields
+
+  return {"kind": "sweep", "config": identity_fields(config), "axes": {k: [float(v) for v in vs] for k, vs in axes.items()},
           "seeds": [int(s) for s in seeds]}
 
 

@@ -106,8 +106,10 @@ class TrainPlan:
 
 
 def train_identity(config: TrainConfig) -> dict[str, Any]:
-  """What a train checkpoint must match to be resumed: every config field."""
-  return {"kind": "train", "config": config}
+  """What a train checkpoint must match to be resumed: every config field (`config.identity_fields`)."""
+  from focops_jax.config import identity_fields
+
+  return {"kind": "train", "config": identity_fields(config)}
 
 
 def train_plan(args: TrainArgs) -> TrainPlan:
@@ -290,6 +292,8 @@ class SweepArgs:
   or the --config file's algo."""
   preset: Optional[presets.PresetName] = None
   """Base settings under the config file and the flags: paper (the default) or fast (docs/quickstart.md)."""
+  physics: Optional[str] = None
+  """The tasks' physics profile: gym (Gymnasium's model, the default) or fast (docs/envs.md)."""
   config: Optional[str] = None
   """TOML file of TrainConfig fields (and `preset`) for the grid's base config; flags override it."""
   lam: Optional[str] = None
@@ -316,6 +320,11 @@ class SweepArgs:
   stagger_episodes: Optional[bool] = None
   """Shorten each env's first episode by a random number of steps (default True, or the --config file's);
   False: the envs reset together (docs/focops.md)."""
+  jc_estimator: Optional[str] = None
+  """How J_C-hat is estimated: finished_episodes (the original's, the default) or discounted_steps
+  (docs/focops.md)."""
+  reset_each_iteration: Optional[bool] = None
+  """Reset every env at the start of each iteration (the original's collection; docs/focops.md)."""
   runs_per_group: Optional[int] = None
   """Runs vmapped at once (default: as many as the device memory holds)."""
   num_devices: Optional[int] = None
@@ -365,7 +374,8 @@ def sweep_plan(args: SweepArgs) -> tuple[TrainConfig, dict[str, tuple[float, ...
       raise ValueError(f"--samples: expected a number like 1e6, got {args.samples!r}") from None
     if not (math.isfinite(samples) and samples > 0 and samples.is_integer()):
       raise ValueError(f"--samples: expected a positive whole number, got {args.samples!r}")
-  flags = {k: getattr(args, k) for k in ("algo", "num_envs", "unroll_length", "minibatch_size", "stagger_episodes")}
+  flags = {k: getattr(args, k) for k in ("algo", "physics", "num_envs", "unroll_length", "minibatch_size",
+                                         "stagger_episodes", "jc_estimator", "reset_each_iteration")}
   flags["total_samples"] = None if samples is None else int(samples)
   config = presets.resolve(env=args.env, preset=args.preset, config_file=args.config, flags=flags).config
   for name, values in axes.items():  # each grid point must itself be a valid config

@@ -21,6 +21,7 @@ import jax.numpy as jnp
 from flax import struct
 
 NETWORK_INITS = ("original", "orthogonal")
+JC_ESTIMATORS = ("finished_episodes", "discounted_steps")
 VALUE_LOSSES = ("mse", "half_mse")
 
 
@@ -50,6 +51,11 @@ class HParams(struct.PyTreeNode):
 
 
 TRACED_FIELDS = tuple(field.name for field in dataclasses.fields(HParams))
+
+# TrainConfig fields added after runs were first recorded, with the value the code before them ran. A run's
+# identity (what a resume or a study's "already ran" check compares) leaves them out at that value, so the
+# runs recorded before them keep their identity and one at another value differs (`identity_fields`).
+LATER_FIELDS: dict[str, Any] = {"physics": "gym", "jc_estimator": "finished_episodes", "reset_each_iteration": False}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -89,6 +95,20 @@ class TrainConfig:
   # FOCOPS and CPO end at or under b, where with synchronised time-outs they end 15-20% over it.
   # False: the envs reset together and every episode counts.
   stagger_episodes: bool = True
+  # The task's physics profile (envs_mjx/physics.py, docs/envs.md): "gym" simulates Gymnasium's model,
+  # "fast" brax-like settings whose task-level fidelity docs/envs.md measures. Static: another model.
+  physics: str = "gym"
+  # How J_C-hat, the discounted episode cost that moves nu (and CPO's constraint), is estimated from a batch
+  # (docs/focops.md, "J_C-hat"). "finished_episodes": the mean over the episodes that ended in the batch, as
+  # the original; with envs that run on across iterations those episodes were played by the policies of the
+  # last episode_length / unroll_length iterations. "discounted_steps": every step of the batch, each cost
+  # weighted by gamma_C^t of its time t in its episode, normalised to an episode (no lag from old policies'
+  # actions, and one estimate per batch).
+  jc_estimator: str = "finished_episodes"
+  # True: every env is reset at the start of each iteration, so each batch is collected from fresh episodes
+  # by the current policy alone, as the original's collection (with num_envs=1, unroll_length=2048: exactly
+  # it); episodes the batch end cuts are not counted. stagger_episodes has no effect then.
+  reset_each_iteration: bool = False
   # Discount of the cost critic and of the constraint (gamma_C of Table 3). None: the env's own
   # `cost_discount`. Set, and `make_train` builds the env with this `cost_discount`, because J_C-hat is
   # the env's discounted episode cost and must use the same discount as V_C (as the original's c_gamma).
@@ -140,6 +160,11 @@ class TrainConfig:
     object.__setattr__(self, "algo", algos.canonical_name(self.algo))  # frozen: the alias resolved once, here
     if self.algo not in algos.ALGORITHM_NAMES:
       raise ValueError(_unknown_name("algo", self.algo, algos.ALGORITHM_NAMES))
+    from envs_mjx.physics import PHYSICS
+    _check(self.physics in PHYSICS, "physics", f"must be one of {PHYSICS}", self.physics)
+    import envs_mjx
+    _check(self.physics == "gym" or self.env in envs_mjx.names(), "physics",
+           f"must be 'gym' for {self.env!r} (only the MJX tasks have physics profiles)", self.physics)
     for name in ("total_samples", "num_envs", "unroll_length", "minibatch_size", "num_epochs", "cg_iterations",
                  "backtrack_iterations", "critic_iterations"):
       _check(_is_int(getattr(self, name)) and getattr(self, name) > 0, name, "must be a positive int",
@@ -157,7 +182,8 @@ class TrainConfig:
     _check(_positive(self.obs_std_floor), "obs_std_floor", "must be > 0", self.obs_std_floor)
     _check(self.network_init in NETWORK_INITS, "network_init", f"must be one of {NETWORK_INITS}", self.network_init)
     _check(self.value_loss in VALUE_LOSSES, "value_loss", f"must be one of {VALUE_LOSSES}", self.value_loss)
-    for name in ("bootstrap_on_truncation", "anneal_lr", "stagger_episodes"):
+    _check(self.jc_estimator in JC_ESTIMATORS, "jc_estimator", f"must be one of {JC_ESTIMATORS}", self.jc_estimator)
+    for name in ("bootstrap_on_truncation", "anneal_lr", "stagger_episodes", "reset_each_iteration"):
       _check(isinstance(getattr(self, name), bool), name, "must be a bool", getattr(self, name))
     _check(self.cost_gamma is None or (_real(self.cost_gamma) and 0.0 < self.cost_gamma <= 1.0),
            "cost_gamma", "must be None or in (0, 1]", self.cost_gamma)
@@ -241,6 +267,12 @@ class TrainConfig:
     return (1.0 - cost_gamma**length) / (1.0 - cost_gamma)
 
 
+def identity_fields(config: TrainConfig) -> dict[str, Any]:
+  """Every field of `config` but the `LATER_FIELDS` at their old value: the config part of a run's identity."""
+  return {name: value for name, value in dataclasses.asdict(config).items()
+          if not (name in LATER_FIELDS and value == LATER_FIELDS[name])}
+
+
 def is_circle_task(env: str) -> bool:
   return "circle" in env
 
@@ -250,6 +282,7 @@ def is_circle_task(env: str) -> bool:
 FIELD_HELP: dict[str, str] = {
     "env": "Task name (envs_mjx.names()).",
     "algo": "focops, ppo, ppo_lagrangian (ppo-lag), trpo_lagrangian (trpo-lag) or cpo.",
+    "physics": "gym (Gymnasium's model) or fast (Euler, Newton 1/4, floor contacts only; docs/envs.md).",
     "total_samples": "Env steps over the whole run (iterations = total_samples // (num_envs * unroll_length)).",
     "num_envs": "Parallel envs per run; batch N = num_envs * unroll_length (Table 3: 2048).",
     "unroll_length": "Steps each env takes per iteration before the update.",
@@ -263,6 +296,8 @@ FIELD_HELP: dict[str, str] = {
     "bootstrap_on_truncation": "A time-out bootstraps from V(final obs); False = terminal, as the original code.",
     "anneal_lr": "Anneal the policy and critic learning rates linearly to 0 (G.1.2); nu's step is never annealed.",
     "stagger_episodes": "Shorten each env's first episode by a random number of steps (docs/focops.md).",
+    "jc_estimator": "J_C-hat from finished_episodes (original) or discounted_steps (every step; docs/focops.md).",
+    "reset_each_iteration": "Reset every env at each iteration's start (the original's collection; docs/focops.md).",
     "cost_gamma": "Discount gamma_C of the cost critic and of J_C; unset = the task's own.",
     "cg_iterations": "Conjugate-gradient iterations, TRPO-L / CPO (Table 3: 10).",
     "backtrack_iterations": "Line-search steps, TRPO-L / CPO (Table 3: 10).",

@@ -6,10 +6,11 @@
 The Gymnasium env is the one the parity tests compare with (tests/test_parity_*.py): the `*-v5` id of the
 robot, built with the task config's fields that Gymnasium's constructor has (reward weights, healthy
 ranges, reset noise, frame skip, contact forces off for Ant/Humanoid as in our default) and the task's
-XML. physics="matched" also copies what our task changes in the model (solver type and iteration caps,
-Humanoid's contact filter when self_collisions is off) so that what differs is only MJX/float32 vs
-MuJoCo/float64; physics="shipped" leaves Gymnasium's model as it ships (the XMLs' 100/50 iterations,
-Humanoid's PGS solver).
+XML. physics="matched" also copies what the task's `gym` physics profile changes in the model (solver type
+and iteration caps, Humanoid's contact filter when self_collisions is off) so that what differs is only
+MJX/float32 vs MuJoCo/float64; physics="shipped" leaves Gymnasium's model as it ships (the XMLs' 100/50
+iterations, Humanoid's PGS solver). Either way Gymnasium keeps its own integrator and collisions: a policy
+trained under the `fast` profile is played in Gymnasium's model, which is the fidelity gate of docs/envs.md.
 
 `focops eval` starts the Gymnasium episodes from the MJX episodes' initial states and gives the stochastic
 ones the same N(0, 1) draws, so episode i of each backend has the same start and, step for step, the same
@@ -68,7 +69,7 @@ def make_gym_env(env_name: str, task: Any, physics: str = "matched") -> Any:
   name = gym_id(env_name)
   gym_class = load_env_creator(gymnasium.spec(name).entry_point)
   env = gymnasium.make(name, **gym_kwargs(task, gym_class)).unwrapped
-  ours, theirs = task.mj_model, env.model
+  ours, theirs = gym_profile_model(task), env.model
   if (ours.nq, ours.nv, ours.ngeom, ours.nu) != (theirs.nq, theirs.nv, theirs.ngeom, theirs.nu):
     raise ValueError(f"{name}'s model differs from {env_name}'s (nq, nv, ngeom, nu): "
                      f"{(theirs.nq, theirs.nv, theirs.ngeom, theirs.nu)} vs {(ours.nq, ours.nv, ours.ngeom, ours.nu)}")
@@ -80,6 +81,15 @@ def make_gym_env(env_name: str, task: Any, physics: str = "matched") -> Any:
   if size != int(task.observation_size):
     raise ValueError(f"{name} observes {size} numbers, {env_name} {task.observation_size}: not the same task")
   return env
+
+
+def gym_profile_model(task: Any) -> Any:
+  """The task's MjModel under the `gym` physics profile, whatever profile `task` runs: what "matched" copies."""
+  if task.config.physics == "gym":
+    return task.mj_model
+  # solver caps back to None: resolved again from the gym profile, not kept at the fast profile's
+  config = dataclasses.replace(task.config, physics="gym", solver_iterations=None, ls_iterations=None)
+  return type(task)(config).mj_model
 
 
 def step_cost(task: Any, info: dict[str, Any]) -> float:

@@ -32,6 +32,7 @@ class Transition(struct.PyTreeNode):
   episode_discounted_cost: jax.Array
   episode_length: jax.Array
   episode_full: jax.Array             # 0 for a first episode that `stagger` shortened
+  episode_time: jax.Array             # float32: the step's index t in its episode (0 at an episode's first step)
 
 
 def reset(env: Any, key: jax.Array, num_envs: int, stagger: bool = False) -> Any:
@@ -64,6 +65,7 @@ def collect(env: Any, act: ActionFn, env_state: Any, key: jax.Array, unroll_leng
         episode_discounted_cost=info["episode_discounted_cost"],
         episode_length=info["episode_length"].astype(jnp.float32),
         episode_full=info["episode_full"],
+        episode_time=env_state.info["steps"].astype(jnp.float32),  # steps taken before this one
     )
     return next_state, transition
 

@@ -44,3 +44,6 @@ class TrainState(struct.PyTreeNode):
   key: jax.Array
   iteration: jax.Array  # int32: iterations done so far (drives the lr schedule); stops at a failure
   guard: Guard        # once it flags a failure the run is frozen at its last finite state
+  # jc_estimator "discounted_steps": the mean discounted length sum_{t<L} gamma_C^t of the latest batch's
+  # finished episodes, carried over batches in which none finished (starts at a time-limit episode's).
+  discounted_length: jax.Array = np.float32(0.0)

@@ -119,6 +119,8 @@ class Trainer:
 def make_train(cfg: TrainConfig, env: Any = None) -> Trainer:
   if env is None:
     overrides = {} if cfg.cost_gamma is None else {"cost_discount": cfg.cost_gamma}
+    if cfg.physics != "gym":  # probe envs take no physics (TrainConfig refuses one for them)
+      overrides["physics"] = cfg.physics
     env = envs.make_env(cfg.env, **overrides)
   envs.check_env(env)
   cost_gamma = float(env.cost_discount)
@@ -132,6 +134,12 @@ def make_train(cfg: TrainConfig, env: Any = None) -> Trainer:
   update = algos.make_update(cfg, networks)
   num_iterations = cfg.num_iterations
   normalize = lambda stats, obs: normalization.normalize(stats, obs, cfg.obs_clip, cfg.obs_std_floor)
+  stagger = cfg.stagger_episodes and not cfg.reset_each_iteration  # resets each iteration start all envs at t = 0
+  # J_C-hat's discount: gamma_C where the bound is on the discounted cost, else 1 (jc_estimator discounted_steps)
+  estimate_gamma = cost_gamma if threshold_is_discounted else 1.0
+  episode_length = getattr(env, "episode_length", None)
+  if cfg.jc_estimator == "discounted_steps" and episode_length is None:
+    raise ValueError(f"jc_estimator='discounted_steps' needs the env's episode_length; {type(env).__name__} has none")
 
   def init(key: jax.Array | None, hp: HParams) -> TrainState:
     key = jax.random.PRNGKey(hp.seed) if key is None else key
@@ -142,23 +150,32 @@ def make_train(cfg: TrainConfig, env: Any = None) -> Trainer:
         policy_opt_state=optim.adam_init(policy_params), value_opt_state=optim.adam_init(value_params),
         cost_value_opt_state=optim.adam_init(cost_value_params), nu=jnp.asarray(hp.nu_init, jnp.float32))
     return TrainState(agent=agent, obs_stats=normalization.init(networks.obs_size),
-                      env_state=rollout.reset(env, env_key, cfg.num_envs, stagger=cfg.stagger_episodes), key=loop_key,
+                      env_state=rollout.reset(env, env_key, cfg.num_envs, stagger=stagger), key=loop_key,
                       iteration=jnp.zeros((), jnp.int32),
-                      guard=Guard(nonfinite=jnp.zeros((), jnp.int32), failed_iteration=jnp.zeros((), jnp.int32)))
+                      guard=Guard(nonfinite=jnp.zeros((), jnp.int32), failed_iteration=jnp.zeros((), jnp.int32)),
+                      discounted_length=episodes.discounted_length(jnp.float32(episode_length or 0), estimate_gamma))
 
   def iteration(state: TrainState, hp: HParams) -> tuple[TrainState, dict[str, jax.Array]]:
     key, rollout_key, update_key = jax.random.split(state.key, 3)
+    env_state = state.env_state
+    if cfg.reset_each_iteration:  # the original's collection: fresh episodes of the current policy only
+      env_state = rollout.reset(env, jax.random.fold_in(rollout_key, 1), cfg.num_envs)
 
     def sample_actions(obs, action_key):
       means, log_stds = networks.policy_apply(state.agent.policy_params, normalize(state.obs_stats, obs))
       return distributions.sample(action_key, means, log_stds)
 
-    env_state, transitions = rollout.collect(env, sample_actions, state.env_state, rollout_key,
-                                             cfg.unroll_length)
+    env_state, transitions = rollout.collect(env, sample_actions, env_state, rollout_key, cfg.unroll_length)
     chex.assert_shape(transitions.reward, (cfg.unroll_length, cfg.num_envs))
     summary = episodes.summarize(transitions)
-    constraint = ConstraintEstimate(cost_estimate=episodes.cost_estimate(summary, threshold_is_discounted),
-                                    episodes_finished=summary.episodes_finished)
+    discounted_length = state.discounted_length
+    if cfg.jc_estimator == "discounted_steps":
+      cost_estimate, discounted_length = episodes.discounted_steps_estimate(transitions, estimate_gamma,
+                                                                            state.discounted_length)
+      constraint = ConstraintEstimate(cost_estimate=cost_estimate, known=jnp.ones((), jnp.bool_))
+    else:
+      constraint = ConstraintEstimate(cost_estimate=episodes.cost_estimate(summary, threshold_is_discounted),
+                                      known=summary.episodes_finished > 0)
     # One iteration sees one normalisation: the statistics the rollout acted under.
     batch = make_batch(networks, state.agent, transitions, state.obs_stats, obs_clip=cfg.obs_clip,
                        obs_std_floor=cfg.obs_std_floor, gamma=hp.gamma, gae_lambda=hp.gae_lambda,
@@ -168,7 +185,8 @@ def make_train(cfg: TrainConfig, env: Any = None) -> Trainer:
     agent, update_metrics = update(state.agent, batch, constraint, hp, lr_scale, update_key)
 
     next_state = state.replace(agent=agent, obs_stats=normalization.update(state.obs_stats, transitions.obs),
-                               env_state=env_state, key=key, iteration=state.iteration + 1)
+                               env_state=env_state, key=key, iteration=state.iteration + 1,
+                               discounted_length=discounted_length)
     metrics = {
         "samples": (state.iteration + 1) * cfg.batch_size,
         "episodes_finished": summary.episodes_finished,

@@ -147,3 +147,53 @@ def test_benchmarks_switch_the_persistent_compilation_cache_off(tmp_path):
   assert steps_per_sec.main(["--suite", "smoke", "--widths", "4", "--runs", "--skip", "focops",
                              "--out", str(tmp_path / "bench.json")]) == 0
   assert jax.config.jax_enable_compilation_cache is False  # compile_s never comes from a cache hit
+
+
+class _ActionRecorder:
+  """A stand-in env whose state counts the steps at which the action differed from the step before."""
+
+  action_size = 3
+
+  def reset(self, key):
+    from brax.envs.base import State
+    import jax.numpy as jnp
+
+    zero = jnp.zeros(())
+    return State(pipeline_state=None, obs=jnp.zeros(self.action_size), reward=zero, done=zero,
+                 metrics={"changes": zero}, info={})
+
+  def step(self, state, action):
+    import jax.numpy as jnp
+
+    changed = jnp.any(action != state.obs).astype(jnp.float32)
+    return state.replace(obs=action, metrics={"changes": state.metrics["changes"] + changed})
+
+
+@pytest.mark.parametrize("actions, changes", [("fresh", 6.0), ("fixed", 1.0)])
+def test_env_benchmark_draws_a_fresh_action_every_step_or_keeps_one(actions, changes):
+  import jax
+
+  from benchmarks import envs as env_bench
+
+  state, rollout = env_bench.rollout_program(_ActionRecorder(), num_envs=4, num_steps=6, actions=actions)
+  state, _, _ = jax.jit(rollout)(state, jax.random.key(3))
+  assert state.metrics["changes"].tolist() == [changes] * 4  # fixed: only the first step (from zeros) differs
+  with pytest.raises(ValueError, match="actions must be one of"):
+    env_bench.rollout_program(_ActionRecorder(), num_envs=4, num_steps=6, actions="random")
+
+
+def test_env_benchmark_rows_carry_physics_and_actions_and_anchor_rows_their_kind(tmp_path, monkeypatch):
+  from benchmarks import envs as env_bench
+  from focops_jax import probe_envs  # noqa: F401  (registers probe-speed)
+
+  monkeypatch.setitem(env_bench.ANCHORS, "brax-fast", "fast")  # brax's trivial test env stands in for its robots
+  out = tmp_path / "envs.json"
+  argv = ["--envs", "probe-speed", "--widths", "2", "--steps", "5", "--anchors", "brax-fast", "--out", str(out)]
+  assert env_bench.main(argv) == 0 and env_bench.main(argv[:-2] + ["--actions", "fixed", "--out", str(out)]) == 0
+  rows = json.loads(out.read_text())["rows"]
+  assert sorted((r["kind"], r["env"], r["physics"], r["actions"]) for r in rows) == [
+      ("brax_env_only", "brax-fast", "brax", "fixed"), ("brax_env_only", "brax-fast", "brax", "fresh"),
+      ("env_only", "probe-speed", "gym", "fixed"), ("env_only", "probe-speed", "gym", "fresh")]
+  assert all(r["steps_per_sec"] > 0 for r in rows)
+  with pytest.raises(SystemExit):  # an unknown profile is refused before anything compiles
+    env_bench.main(["--envs", "probe-speed", "--physics", "exact", "--out", str(out)])

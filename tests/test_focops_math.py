@@ -235,7 +235,8 @@ def _transitions(done, episode_cost, episode_discounted_cost, episode_full=None)
   return Transition(obs=zeros[..., None], action=zeros[..., None], reward=zeros, cost=zeros, done=done,
                     truncation=zeros, final_obs=zeros[..., None], episode_return=episode_cost * 2.0,
                     episode_cost=episode_cost, episode_discounted_cost=episode_discounted_cost,
-                    episode_length=zeros, episode_full=jnp.ones_like(done) if episode_full is None else episode_full)
+                    episode_length=zeros, episode_full=jnp.ones_like(done) if episode_full is None else episode_full,
+                    episode_time=zeros)
 
 
 def test_cost_estimate_averages_only_finished_episodes_in_the_threshold_unit():

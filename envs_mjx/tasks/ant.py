@@ -33,7 +33,12 @@ from mujoco import mjx
 
 from envs_mjx import register
 from envs_mjx.base import SafeMjxEnv, TaskConfig, gymnasium_asset, load_mj_model
+from envs_mjx.physics import PhysicsProfile, fast_profile
 
+# Ant's geoms that touch the floor in practice (benchmarks/results/contacts.json; docs/envs.md): the four lower
+# legs, and the torso, on which a flipped ant rests without ending its episode (38% of random-action steps).
+# The upper legs touched in 2.5% of random-action steps and never under trained policies, the hips never.
+ANT_FLOOR_GEOMS = ("torso_geom", "left_ankle_geom", "right_ankle_geom", "third_ankle_geom", "fourth_ankle_geom")
 SOLVERS = {"newton": mujoco.mjtSolver.mjSOL_NEWTON, "cg": mujoco.mjtSolver.mjSOL_CG}
 
 
@@ -81,9 +86,10 @@ class AntRobotConfig(FreeBodyRobotConfig):
   reset_noise_scale: float = 0.1
   # The XML asks Newton for 100 iterations / 50 line-search steps; a vmapped MJX solve runs as long as its
   # slowest env. 8/16 gave bit-identical steps to 100/50 from 211 Gym states (4/8 did not: up to 0.08 in the
-  # observation) at ~0.4x its CPU step time.
-  solver_iterations: int | None = 8
-  ls_iterations: int | None = 16
+  # observation) at ~0.4x its CPU step time. `fast`: only the torso and the lower legs meet the floor.
+  physics_profiles: ClassVar[dict[str, PhysicsProfile]] = {
+      "gym": PhysicsProfile(solver_iterations=8, ls_iterations=16),
+      "fast": fast_profile(ANT_FLOOR_GEOMS, solver_iterations=2, ls_iterations=8)}
   healthy_z_range: tuple[float, float] = (0.2, 1.0)
   contact_force_range: tuple[float, float] = (-1.0, 1.0)
 

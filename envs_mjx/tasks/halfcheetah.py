@@ -33,6 +33,7 @@ import dataclasses
 from typing import ClassVar
 
 from envs_mjx import register
+from envs_mjx.physics import PhysicsProfile, fast_profile
 from envs_mjx.tasks.planar import PlanarConfig, PlanarSpeedEnv
 
 
@@ -43,6 +44,11 @@ class HalfCheetahConfig(PlanarConfig):
   frame_skip: int = 5
   reset_noise_scale: float = 0.1
   ctrl_cost_weight: float = 0.1
+
+  # fast: every geom but the thighs meets the floor (a flipped cheetah runs on its back and head); the thighs
+  # touched in 0.1% of random-action steps and never under trained policies.
+  physics_profiles: ClassVar[dict[str, PhysicsProfile]] = {
+      "gym": PlanarConfig.physics_profiles["gym"], "fast": fast_profile(("torso", "head", "bshin", "bfoot", "fshin", "ffoot"))}
 
   paper_threshold: ClassVar[float] = 151.989
   velocity_limit: ClassVar[float] = 3.2096  # SafetyHalfCheetahVelocity-v1

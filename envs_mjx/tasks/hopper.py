@@ -36,6 +36,7 @@ import jax
 import jax.numpy as jnp
 
 from envs_mjx import register
+from envs_mjx.physics import PhysicsProfile, fast_profile
 from envs_mjx.tasks.planar import FallingPlanarConfig, PlanarConfig, PlanarSpeedEnv
 
 
@@ -48,6 +49,11 @@ class HopperConfig(FallingPlanarConfig):
   healthy_state_range: tuple[float, float] = (-100.0, 100.0)
   healthy_z_range: tuple[float, float] = (0.7, float("inf"))
   healthy_angle_range: tuple[float, float] = (-0.2, 0.2)
+
+  # fast: foot and lower leg meet the floor (torso, thigh and the three self-collision pairs never did: the
+  # episode ends first; benchmarks/results/contacts.json).
+  physics_profiles: ClassVar[dict[str, PhysicsProfile]] = {
+      "gym": PlanarConfig.physics_profiles["gym"], "fast": fast_profile(("foot_geom", "leg_geom"))}
 
   paper_threshold: ClassVar[float] = 82.748
   velocity_limit: ClassVar[float] = 0.7402  # SafetyHopperVelocity-v1

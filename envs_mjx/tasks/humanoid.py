@@ -29,7 +29,14 @@ import jax
 import jax.numpy as jnp
 
 from envs_mjx import register
+from envs_mjx.physics import PhysicsProfile, fast_profile
 from envs_mjx.tasks.ant import FreeBodyLocomotionEnv, FreeBodyRobotConfig, SpeedTask, check_nonnegative, check_range
+
+
+# Humanoid's geoms that touch the floor in practice (benchmarks/results/contacts.json; docs/envs.md): the feet
+# alone (an episode ends at torso z < 1 before anything else lands). `fast` also drops the self-collisions,
+# which random actions do produce (feet against feet and butt, crossing thighs: 1-2% of steps each).
+HUMANOID_FLOOR_GEOMS = ("right_foot", "left_foot")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -40,8 +47,9 @@ class HumanoidRobotConfig(FreeBodyRobotConfig):
   reset_noise_scale: float = 1e-2
   # PGS is not in MJX: Newton. 4/8 gave bit-identical steps to Newton 50/50 from 164 Gym states (2/4 did
   # not: up to 1.2 in the observation), and 20-step rollouts match Gym's own PGS to ~4e-5.
-  solver_iterations: int | None = 4
-  ls_iterations: int | None = 8
+  physics_profiles: ClassVar[dict[str, PhysicsProfile]] = {
+      "gym": PhysicsProfile(solver_iterations=4, ls_iterations=8),
+      "fast": fast_profile(HUMANOID_FLOOR_GEOMS, solver_iterations=2, ls_iterations=8)}
   healthy_z_range: tuple[float, float] = (1.0, 2.0)
   # Gym's XML lets every pair of non-adjacent body geoms collide (138 candidate contacts in MJX, which has
   # no broad phase). False keeps only body-floor contacts (29): 1.05-1.7x faster on a shared CPU across
@@ -86,7 +94,7 @@ class HumanoidRobot(FreeBodyLocomotionEnv):
     self._mass_fraction = mass / jnp.sum(mass)
 
   def _prepare_model(self, mj_model, config):
-    if not config.self_collisions:
+    if not config.self_collisions and config.physics_profile.floor_geoms is None:  # fast: already floor-only
       body_geoms = mj_model.geom_bodyid > 0  # every geom but the floor
       mj_model.geom_conaffinity[body_geoms] = 0  # contype 1 still meets the floor's conaffinity 1
 

@@ -37,7 +37,8 @@ import jax
 import jax.numpy as jnp
 
 from envs_mjx import register
-from envs_mjx.tasks.planar import FallingPlanarConfig, PlanarSpeedEnv
+from envs_mjx.physics import PhysicsProfile, fast_profile
+from envs_mjx.tasks.planar import FallingPlanarConfig, PlanarConfig, PlanarSpeedEnv
 
 
 @dataclasses.dataclass(frozen=True)
@@ -48,6 +49,10 @@ class Walker2dConfig(FallingPlanarConfig):
   reset_noise_scale: float = 5e-3
   healthy_z_range: tuple[float, float] = (0.8, 2.0)
   healthy_angle_range: tuple[float, float] = (-1.0, 1.0)
+
+  # fast: feet and lower legs meet the floor (torso and thighs never did: the episode ends first).
+  physics_profiles: ClassVar[dict[str, PhysicsProfile]] = {
+      "gym": PlanarConfig.physics_profiles["gym"], "fast": fast_profile(("foot_geom", "leg_geom", "foot_left_geom", "leg_left_geom"))}
 
   paper_threshold: ClassVar[float] = 81.886
   velocity_limit: ClassVar[float] = 2.3415  # SafetyWalker2dVelocity-v1

@@ -21,8 +21,8 @@ from focops_jax.state import AgentState
 
 
 class ConstraintEstimate(struct.PyTreeNode):
-  cost_estimate: jax.Array      # J_C-hat; NaN when no episode finished in the batch
-  episodes_finished: jax.Array
+  cost_estimate: jax.Array      # J_C-hat (`TrainConfig.jc_estimator`); NaN where not known
+  known: jax.Array              # bool: the batch gave an estimate (finished_episodes: an episode ended in it)
 
 
 class UpdateFn(Protocol):

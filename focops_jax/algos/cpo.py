@@ -115,7 +115,7 @@ def make_update(cfg: TrainConfig, networks: Networks) -> UpdateFn:
   def update(agent: AgentState, batch: Batch, constraint: ConstraintEstimate, hp: HParams,
              lr_scale: jax.Array, key: jax.Array) -> tuple[AgentState, dict[str, jax.Array]]:
     del key  # no minibatches
-    fresh = constraint.episodes_finished > 0
+    fresh = constraint.known
     known = fresh | agent.cost_estimate_known
     cost_estimate = jnp.where(fresh, constraint.cost_estimate, agent.carried_cost_estimate)
     margin = jnp.where(known, cost_estimate - hp.cost_threshold, 0.0)  # c

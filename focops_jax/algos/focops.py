@@ -40,7 +40,7 @@ def make_update(cfg: TrainConfig, networks: Networks) -> UpdateFn:
   def update(agent: AgentState, batch: Batch, constraint: ConstraintEstimate, hp: HParams,
              lr_scale: jax.Array, key: jax.Array) -> tuple[AgentState, dict[str, jax.Array]]:
     # nu once per iteration, before the epochs, from this batch's J_C-hat (Algorithm 2).
-    nu = lagrange.update_multiplier(agent.nu, constraint.cost_estimate, constraint.episodes_finished,
+    nu = lagrange.update_multiplier(agent.nu, constraint.cost_estimate, constraint.known,
                                     hp.cost_threshold, hp.nu_lr, hp.nu_max)
     loss = lambda params, minibatch: policy_loss(networks.policy_apply, params, minibatch, hp.lam, nu, hp.eta)
     agent, metrics = first_order.minibatch_epochs(agent, batch, key, cfg=cfg, networks=networks, hp=hp,

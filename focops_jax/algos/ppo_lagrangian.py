@@ -26,7 +26,7 @@ from focops_jax.state import AgentState
 def make_update(cfg: TrainConfig, networks: Networks) -> UpdateFn:
   def update(agent: AgentState, batch: Batch, constraint: ConstraintEstimate, hp: HParams,
              lr_scale: jax.Array, key: jax.Array) -> tuple[AgentState, dict[str, jax.Array]]:
-    nu = lagrange.update_multiplier(agent.nu, constraint.cost_estimate, constraint.episodes_finished,
+    nu = lagrange.update_multiplier(agent.nu, constraint.cost_estimate, constraint.known,
                                     hp.cost_threshold, hp.nu_lr, hp.nu_max)
     agent, metrics = ppo.clipped_update(agent, batch, key, nu, cfg=cfg, networks=networks, hp=hp, lr_scale=lr_scale)
     return agent.replace(nu=nu), {"nu": nu, **metrics}

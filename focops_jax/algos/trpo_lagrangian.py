@@ -31,7 +31,7 @@ def make_update(cfg: TrainConfig, networks: Networks) -> UpdateFn:
   def update(agent: AgentState, batch: Batch, constraint: ConstraintEstimate, hp: HParams,
              lr_scale: jax.Array, key: jax.Array) -> tuple[AgentState, dict[str, jax.Array]]:
     del key  # no minibatches
-    nu = lagrange.update_multiplier(agent.nu, constraint.cost_estimate, constraint.episodes_finished,
+    nu = lagrange.update_multiplier(agent.nu, constraint.cost_estimate, constraint.known,
                                     hp.cost_threshold, hp.nu_lr, hp.nu_max)
     policy = trust_region.flat_policy(networks, agent, batch)
     surrogate = policy.surrogate(surrogates.lagrangian_advantages(batch, nu))  # Eq. (31)

@@ -1,0 +1,205 @@
+"""How ν's feedback behaves under each J_C-hat estimator (docs/focops.md, "J_C-hat"): the same FOCOPS runs with
+today's estimator, the step-wise one and the original's collection, then the cost's oscillation around b.
+
+    python -m experiments.nu_feedback --envs hopper-speed ant-speed --seeds 3 --physics fast --out results/cpu-2core
+
+Protocols (each a sweep under OUT/sweeps/<env>-focops-<tag>, resumable and shared with the other studies):
+  finished_episodes  32 envs x 64 steps run on across iterations; J_C-hat = the batch's finished episodes
+  discounted_steps   the same batches; J_C-hat from every step (`episodes.discounted_steps_estimate`)
+  reference          the original's collection: 1 env x 2048 steps, reset at every iteration's start, J_C-hat
+                     = the batch's finished episodes (all played by the current policy)
+
+Oscillation, measured per run on the discounted cost of the episodes that finished in each iteration (the
+cost the policies incurred, the same measure for every protocol) over the second half of training, after a
+moving average over `--window` iterations (NaN-aware; iterations with no finished episode are skipped):
+  bias       mean(smoothed cost) - b
+  amplitude  sqrt(2) * std(smoothed cost): the amplitude of a sinusoid with that spread
+  period     2 * mean spacing in samples between successive crossings of the smoothed cost's own mean
+             (NaN with fewer than 3 crossings)
+Final return and cost: each run's last-100-episode mean, then mean and 95% bootstrap interval over the runs.
+Writes OUT/nu_feedback.json, nu_feedback.md and nu_feedback.png.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import os
+import sys
+from typing import Any, Sequence
+
+import numpy as np
+
+PROTOCOLS: dict[str, dict[str, Any]] = {
+    "finished_episodes": {},
+    "discounted_steps": {"jc_estimator": "discounted_steps"},
+    "reference": {"num_envs": 1, "unroll_length": 2048, "reset_each_iteration": True, "stagger_episodes": False},
+}
+
+
+def spec_tag(protocol: str, physics: str) -> str:
+  """Folder tag: the fast profile's finished_episodes sweep is the fidelity gate's `<env>-focops-fast`."""
+  base = "fast" if physics == "fast" else "default"
+  return base if protocol == "finished_episodes" else f"{base}-{protocol}"
+
+
+def read_series(folder: str) -> dict[int, dict[str, np.ndarray]]:
+  """Per run: samples, the finished episodes' discounted cost, return and count, jc_hat and nu per iteration."""
+  runs: dict[int, dict[str, list[float]]] = {}
+  with open(os.path.join(folder, "results.csv")) as f:
+    for row in csv.DictReader(f):
+      series = runs.setdefault(int(row["run"]), {k: [] for k in ("samples", "cost", "return", "episodes", "jc_hat",
+                                                                  "nu")})
+      for key, column in (("samples", "samples"), ("cost", "episode_discounted_cost"), ("return", "episode_return"),
+                          ("episodes", "episodes_finished"), ("jc_hat", "jc_hat"), ("nu", "nu")):
+        series[key].append(float(row[column]) if row[column] not in ("", "nan") else math.nan)
+  return {run: {k: np.asarray(v) for k, v in series.items()} for run, series in runs.items()}
+
+
+def smooth(values: np.ndarray, window: int) -> np.ndarray:
+  """NaN-aware trailing moving average (NaN where the window holds no finite value)."""
+  finite = np.isfinite(values)
+  sums = np.convolve(np.where(finite, values, 0.0), np.ones(window), mode="full")[:len(values)]
+  counts = np.convolve(finite.astype(float), np.ones(window), mode="full")[:len(values)]
+  with np.errstate(invalid="ignore", divide="ignore"):
+    return np.where(counts > 0, sums / np.maximum(counts, 1), np.nan)
+
+
+def oscillation(samples: np.ndarray, cost: np.ndarray, threshold: float, window: int) -> dict[str, float]:
+  """bias, amplitude and period (in samples) of the smoothed cost over the second half of training."""
+  smoothed = smooth(cost, window)
+  half = samples >= samples[-1] / 2
+  x, y = samples[half], smoothed[half]
+  keep = np.isfinite(y)
+  x, y = x[keep], y[keep]
+  if len(y) < 3:
+    return {"bias": math.nan, "amplitude": math.nan, "period_samples": math.nan, "crossings": 0}
+  centred = y - np.mean(y)
+  signs = np.sign(centred)
+  crossings = np.nonzero(signs[1:] * signs[:-1] < 0)[0]
+  period = 2.0 * float(np.mean(np.diff(x[crossings]))) if len(crossings) >= 3 else math.nan
+  return {"bias": float(np.mean(y) - threshold), "amplitude": float(math.sqrt(2.0) * np.std(y)),
+          "period_samples": period, "crossings": int(len(crossings))}
+
+
+def summarize_protocol(folder: str, threshold: float, window: int) -> dict[str, Any]:
+  from focops_jax.stats import bootstrap_mean_ci, last_episodes_mean
+
+  runs = read_series(folder)
+  per_run = []
+  for run, s in sorted(runs.items()):
+    per_run.append({"run": run, "return_last100": last_episodes_mean(s["return"], s["episodes"]),
+                    "cost_discounted_last100": last_episodes_mean(s["cost"], s["episodes"]),
+                    **oscillation(s["samples"], s["cost"], threshold, window)})
+
+  def interval(key: str) -> dict[str, float]:
+    values = [r[key] for r in per_run if math.isfinite(r[key])]
+    if not values:
+      return {"mean": math.nan, "ci_low": math.nan, "ci_high": math.nan, "runs": 0}
+    mean, low, high = bootstrap_mean_ci(values)
+    return {"mean": mean, "ci_low": low, "ci_high": high, "runs": len(values)}
+
+  keys = ("return_last100", "cost_discounted_last100", "bias", "amplitude", "period_samples")
+  return {"folder": folder, "per_run": per_run, **{key: interval(key) for key in keys}}
+
+
+def _cell(stat: dict[str, float], digits: int = 1) -> str:
+  if not math.isfinite(stat["mean"]):
+    return "—"
+  return f"{stat['mean']:.{digits}f} [{stat['ci_low']:.{digits}f}, {stat['ci_high']:.{digits}f}]"
+
+
+def markdown(results: dict[str, dict[str, Any]], thresholds: dict[str, float]) -> str:
+  lines = ["| task | protocol | return (last 100) | discounted cost (last 100) | b | bias of cost | amplitude | "
+           "period (samples) |", "|---|---|---|---|---|---|---|---|"]
+  for env, protocols in results.items():
+    for protocol, s in protocols.items():
+      period = s["period_samples"]
+      period_cell = "—" if not math.isfinite(period["mean"]) else (
+          f"{period['mean']:,.0f} [{period['ci_low']:,.0f}, {period['ci_high']:,.0f}] ({period['runs']} runs)")
+      lines.append(f"| {env} | {protocol} | {_cell(s['return_last100'])} | {_cell(s['cost_discounted_last100'])} | "
+                   f"{thresholds[env]:g} | {_cell(s['bias'])} | {_cell(s['amplitude'])} | {period_cell} |")
+  return "\n".join(lines) + "\n"
+
+
+def plot(path: str, folders: dict[str, dict[str, str]], thresholds: dict[str, float], window: int) -> None:
+  import matplotlib
+
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as plt
+
+  envs = list(folders)
+  fig, axes = plt.subplots(len(envs), 1, figsize=(9, 3.2 * len(envs)), squeeze=False)
+  for ax, env in zip(axes[:, 0], envs):
+    for protocol, folder in folders[env].items():
+      runs = read_series(folder)
+      for i, (run, s) in enumerate(sorted(runs.items())):
+        ax.plot(s["samples"], smooth(s["cost"], window), color=f"C{list(PROTOCOLS).index(protocol)}", lw=1,
+                alpha=0.8, label=protocol if i == 0 else None)
+    ax.axhline(thresholds[env], color="k", ls="--", lw=1, label="b")
+    ax.set_title(f"{env}: discounted cost of finished episodes, {window}-iteration moving average, every run")
+    ax.set_xlabel("samples")
+    ax.set_ylabel("discounted episode cost")
+    ax.legend(fontsize=8)
+  fig.tight_layout()
+  fig.savefig(path, dpi=110)
+  plt.close(fig)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+  parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+  parser.add_argument("--envs", nargs="*", default=["hopper-speed", "ant-speed"])
+  parser.add_argument("--protocols", nargs="*", default=list(PROTOCOLS), choices=list(PROTOCOLS))
+  parser.add_argument("--seeds", type=int, default=3)
+  parser.add_argument("--samples", type=float, default=1e6)
+  parser.add_argument("--physics", choices=("gym", "fast"), default="gym")
+  parser.add_argument("--window", type=int, default=10, help="moving-average window in iterations")
+  parser.add_argument("--out", default="results/nu-feedback", help="study root (sweeps/ and the outputs)")
+  parser.add_argument("--build-only", action="store_true", help="do not run sweeps: summarise what exists")
+  parser.add_argument("--progress-every", type=int, default=25)
+  args = parser.parse_args(argv)
+  if args.seeds < 1 or args.window < 1 or args.samples <= 0:
+    parser.error("--seeds and --window must be >= 1 and --samples > 0")
+  from experiments import paper
+  from focops_jax import envs as env_registry, interrupt, outputs
+
+  for env in args.envs:
+    if not env_registry.is_known(env):
+      parser.error(f"--envs: unknown task {env!r}")
+  folders: dict[str, dict[str, str]] = {env: {} for env in args.envs}
+  if not args.build_only:
+    try:
+      with interrupt.graceful():
+        for env in args.envs:
+          for protocol in args.protocols:
+            overrides = dict(PROTOCOLS[protocol], **({"physics": args.physics} if args.physics != "gym" else {}))
+            scale = paper.Scale(seeds=args.seeds, samples=int(args.samples), progress_every=args.progress_every,
+                                config_overrides=tuple(overrides.items()))
+            spec = paper.SweepSpec(env, "focops", spec_tag(protocol, args.physics))
+            paper.run_specs([spec], args.out, scale, study="nu_feedback")
+    except interrupt.Stopped as stopped:
+      print(f"experiments.nu_feedback: stopped on a signal at {stopped.where}; run it again to go on",
+            file=sys.stderr)
+      return interrupt.EXIT_STOPPED
+  thresholds = {env: env_registry.default_cost_threshold(env) for env in args.envs}
+  results: dict[str, dict[str, Any]] = {}
+  for env in args.envs:
+    results[env] = {}
+    for protocol in args.protocols:
+      spec = paper.SweepSpec(env, "focops", spec_tag(protocol, args.physics))
+      if spec.finished(args.out):
+        folders[env][protocol] = spec.folder(args.out)
+        results[env][protocol] = summarize_protocol(spec.folder(args.out), thresholds[env], args.window)
+  table = markdown(results, thresholds)
+  outputs.write_json(os.path.join(args.out, "nu_feedback.json"), {
+      "physics": args.physics, "window": args.window, "thresholds": thresholds, "results": results,
+      "commit": outputs.git_commit(), "device": outputs.device_name()})
+  outputs.write_atomic(os.path.join(args.out, "nu_feedback.md"), table)
+  plot(os.path.join(args.out, "nu_feedback.png"), {e: f for e, f in folders.items() if f}, thresholds, args.window)
+  print(table, flush=True)
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(main())

@@ -1,0 +1,175 @@
+"""Physics profiles (envs_mjx/physics.py): selection, what each profile does to the model, where it is recorded.
+
+Model edits are checked on the MjModel (no compile); stepping under jit/vmap compiles, so the default suite
+steps hopper-speed and ant-speed (one planar, one free-body robot) and `-m slow` the other six tasks.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+import envs_mjx
+from envs_mjx.physics import PHYSICS, PhysicsProfile, colliding_pairs, keep_only_floor_contacts
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+TASKS = envs_mjx.names()
+STEPPED_BY_DEFAULT = ("hopper-speed", "ant-speed")
+
+
+def _docs_floor_geoms() -> dict[str, set[str]]:
+  """docs/envs.md's physics-profile table: task -> the geoms that keep floor contacts under `fast`."""
+  with open(os.path.join(ROOT, "docs", "envs.md")) as f:
+    text = f.read()
+  block = text.split("<!-- physics-profiles -->")[1]
+  rows = {}
+  for line in block.splitlines():
+    cells = [c.strip() for c in line.strip().strip("|").split("|")]
+    if len(cells) >= 5 and cells[0] in TASKS:
+      geoms = cells[4]
+      rows[cells[0]] = set() if geoms in ("none", "—") else (
+          None if geoms.startswith("the XML's") else set(re.findall(r"`([a-z0-9_]+)`", geoms)))
+  return rows
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_gym_profile_is_gymnasiums_model_with_the_documented_caps(task):
+  env = envs_mjx.make(task, wrap=False)
+  assert env.config.physics == "gym"
+  m = env.mj_model
+  xml = mujoco.MjModel.from_xml_path(envs_mjx.base.gymnasium_asset(env.xml_file))
+  assert m.opt.integrator == xml.opt.integrator  # RK4 for all but HalfCheetah (Euler)
+  assert m.opt.disableflags == xml.opt.disableflags
+  np.testing.assert_array_equal(m.geom_contype, xml.geom_contype)
+  if task.startswith("humanoid"):
+    return  # its self_collisions option is tested in test_envs_3d.py
+  np.testing.assert_array_equal(m.geom_conaffinity, xml.geom_conaffinity)
+  assert (m.opt.iterations, m.opt.ls_iterations) == (env.config.solver_iterations, env.config.ls_iterations)
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_fast_profile_edits_the_model_as_docs_envs_md_says(task):
+  env = envs_mjx.make(task, wrap=False, physics="fast")
+  m = env.mj_model
+  assert env.config.physics == "fast"
+  assert m.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
+  assert m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_EULERDAMP
+  caps = (2, 8) if task.startswith(("ant", "humanoid")) else (2, 4)
+  assert (env.config.solver_iterations, env.config.ls_iterations) == caps == (m.opt.iterations, m.opt.ls_iterations)
+  documented = _docs_floor_geoms()[task]
+  profile = env.config.physics_profile
+  pairs = set(colliding_pairs(m))
+  if profile.floor_geoms is None:  # the XML's collisions (Swimmer: none at all)
+    xml = mujoco.MjModel.from_xml_path(envs_mjx.base.gymnasium_asset(env.xml_file))
+    assert documented is None or documented == set()
+    assert pairs == set(colliding_pairs(xml))
+  else:
+    assert set(profile.floor_geoms) == documented
+    assert pairs == {tuple(sorted(("floor", g))) for g in documented}  # no robot-robot pair left
+
+
+def test_fast_prunes_collisions_it_measured_as_unused():
+  """The fast models collide fewer pairs than Gymnasium's where contacts.json found pairs that never touch."""
+  counts = {t: (len(colliding_pairs(envs_mjx.make(t, wrap=False).mj_model)),
+                len(colliding_pairs(envs_mjx.make(t, wrap=False, physics="fast").mj_model)))
+            for t in ("hopper-speed", "walker2d-speed", "halfcheetah-speed", "ant-speed", "humanoid-speed")}
+  assert counts == {"hopper-speed": (7, 2), "walker2d-speed": (7, 4), "halfcheetah-speed": (8, 6),
+                    "ant-speed": (13, 5), "humanoid-speed": (128, 2)}
+
+
+def test_explicit_solver_caps_win_over_the_profile():
+  config = envs_mjx.make_config("hopper-speed", physics="fast", solver_iterations=2, ls_iterations=6)
+  assert (config.solver_iterations, config.ls_iterations) == (2, 6)
+  assert envs_mjx.make_config("hopper-speed", physics="fast") == envs_mjx.make_config(
+      "hopper-speed", physics="fast", solver_iterations=2, ls_iterations=4)  # resolved, so configs compare
+
+
+def test_unknown_profile_and_bad_profiles_fail_clearly():
+  with pytest.raises(ValueError, match=r"physics must be one of \('gym', 'fast'\), got 'fastest'"):
+    envs_mjx.make_config("hopper-speed", physics="fastest")
+  with pytest.raises(ValueError, match="integrator must be None or one of"):
+    PhysicsProfile(integrator="pgs")
+  model = mujoco.MjModel.from_xml_path(envs_mjx.base.gymnasium_asset("hopper.xml"))
+  with pytest.raises(ValueError, match=r"floor_geoms \['shoe'\] are not robot geoms.*foot_geom"):
+    keep_only_floor_contacts(model, ("foot_geom", "shoe"))
+  assert PHYSICS == ("gym", "fast")
+
+
+def test_train_config_records_physics_and_refuses_it_for_probe_envs():
+  from focops_jax.config import TrainConfig, paper_config
+
+  assert paper_config("hopper-speed").physics == "gym"
+  assert paper_config("hopper-speed", physics="fast").physics == "fast"
+  with pytest.raises(ValueError, match="TrainConfig.physics must be one of"):
+    TrainConfig(env="hopper-speed", physics="exact")
+  with pytest.raises(ValueError, match="must be 'gym' for 'probe-speed'"):
+    TrainConfig(env="probe-speed", physics="fast")
+
+
+def test_resume_refuses_another_physics_and_accepts_checkpoints_older_than_the_field():
+  from focops_jax import checkpoint
+  from focops_jax.cli import train_identity
+  from focops_jax.config import paper_config
+
+  def meta_of(config, drop=()):
+    identity = checkpoint.jsonable(train_identity(config))
+    for name in drop:
+      identity["config"].pop(name, None)
+    return {"format_version": checkpoint.FORMAT_VERSION, "kind": "train", "identity": identity}
+
+  gym, fast = paper_config("hopper-speed"), paper_config("hopper-speed", physics="fast")
+  checkpoint.check_compatible(meta_of(fast), train_identity(fast), "RUN")
+  with pytest.raises(checkpoint.CheckpointMismatch, match=r"config.physics: the checkpoint has 'fast'"):
+    checkpoint.check_compatible(meta_of(fast), train_identity(gym), "RUN")
+  # A checkpoint written before the field existed ran Gymnasium's model: resumable as gym, not as fast.
+  checkpoint.check_compatible(meta_of(gym, drop=("physics",)), train_identity(gym), "RUN")
+  with pytest.raises(checkpoint.CheckpointMismatch, match=r"config.physics: not in the checkpoint"):
+    checkpoint.check_compatible(meta_of(gym, drop=("physics",)), train_identity(fast), "RUN")
+
+
+def test_gymnasium_backend_plays_fast_policies_in_the_gym_profiles_model():
+  """`focops eval --backend gymnasium` of a fast-trained run copies the gym profile's caps and contacts into
+  Gymnasium's model (and keeps Gymnasium's RK4), never the fast profile's."""
+  pytest.importorskip("gymnasium")
+  from focops_jax import gym_backend
+
+  fast = envs_mjx.make("hopper-speed", wrap=False, physics="fast")
+  gym_env = gym_backend.make_gym_env("hopper-speed", fast, "matched")
+  theirs = gym_env.model
+  assert theirs.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
+  assert (theirs.opt.iterations, theirs.opt.ls_iterations) == (4, 8)
+  assert len(colliding_pairs(theirs)) == 7
+  gym_env.close()
+
+
+def _step_a_few(task: str, physics: str, steps: int = 3, batch: int = 2):
+  env = envs_mjx.make(task, physics=physics)
+  keys = jax.random.split(jax.random.key(0), batch)
+
+  @jax.jit
+  def run(keys):
+    state = jax.vmap(env.reset)(keys)
+
+    def body(state, key):
+      action = jax.random.uniform(key, (batch, env.action_size), minval=-1.0, maxval=1.0)
+      state = jax.vmap(env.step)(state, action)
+      return state, (state.obs, state.reward, state.info["cost"])
+    return jax.lax.scan(body, state, jax.random.split(jax.random.key(1), steps))
+
+  return env, run(keys)
+
+
+@pytest.mark.parametrize("task", [pytest.param(t, marks=() if t in STEPPED_BY_DEFAULT else pytest.mark.slow)
+                                  for t in TASKS])
+def test_fast_models_step_under_jit_and_vmap(task):
+  env, (state, (obs, reward, cost)) = _step_a_few(task, "fast")
+  assert obs.shape == (3, 2, env.observation_size) and reward.shape == cost.shape == (3, 2)
+  for leaf in (obs, reward, cost, state.pipeline_state.qpos):
+    assert bool(jnp.all(jnp.isfinite(leaf)))
+  assert bool(jnp.all(cost >= 0))
