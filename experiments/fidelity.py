@@ -7,16 +7,24 @@ Gymnasium's exact model? (docs/envs.md, "Fidelity gate")
 Every run's final policy of both sweeps plays `--episodes` episodes from each of the `--seeds` (evaluation
 seeds unseen in training), both modes (mean action and sampled), in MJX under the sweep's own physics and,
 from the same initial states with the same action noise, in Gymnasium's CPU MuJoCo as Gymnasium ships the
-model (RK4, the XML's solver and every collision: `gym_backend` physics "shipped"). Statistics pool the
-episodes of all runs of a sweep (mean, normal 95% bootstrap interval; per-run means are listed beside them).
+model (RK4, the XML's solver and every collision: `gym_backend` physics "shipped").
 
 The gate, per mode (docs/envs.md):
-  transfer  the fast policies' Gymnasium return and constraint cost are within `--tolerance` (5%) of their MJX
-            `fast` values, or the 95% interval of the paired per-episode difference contains 0;
-  task      the fast policies' Gymnasium return is at least the lower end of the gym-trained policies'
-            Gymnasium return interval, and their Gymnasium constraint cost is at most b or at most the
-            gym-trained policies' own interval top (equal or better constraint satisfaction).
-Writes OUT.json (every number) and OUT.md (the table docs/envs.md quotes).
+  transfer  (the same policies in two models; episodes paired by start and noise) the fast policies'
+            Gymnasium return and constraint cost are within `--tolerance` (5%) of their MJX `fast` values, or
+            the 95% interval of the paired per-episode difference contains 0;
+  task      (two sets of trained runs; the run is the unit, as training seeds differ far more than episodes)
+            the mean over runs of the fast-trained policies' Gymnasium return is at least the lower end of
+            the gym-trained runs' interval, and their mean constraint cost is at most b or at most the
+            gym-trained runs' interval top (equal or better constraint satisfaction).
+Intervals: normal 95% bootstrap, over the pooled episodes (transfer, and the table's episode statistics) or
+over the per-run means (task).
+Writes OUT.json (every number, with every episode) and OUT.md (the table docs/envs.md quotes);
+`--rejudge OUT.json` recomputes the gate and the table from the episodes OUT.json holds, without playing.
+
+`--variants SWEEP... --out FILE.json` is the diagnosis behind the profile's choices: a sweep's final policies
+played (mean action) in Gymnasium's CPU MuJoCo as shipped and with `fast`'s edits applied one set at a time
+(e.g. "euler,nodamp,newton1_4,contacts"), so what an edit does to the task shows without training on it.
 """
 
 from __future__ import annotations
@@ -83,6 +91,17 @@ def _pooled(runs: list[dict[str, Any]], backend: str, mode: str) -> dict[str, np
           for name in runs[0][backend][mode]}
 
 
+def _over_runs(per_run: list[dict[str, float]]) -> dict[str, dict[str, float]]:
+  """Mean and 95% bootstrap interval over the runs' mean return and mean constraint cost."""
+  from focops_jax.stats import bootstrap_mean_ci
+
+  out = {}
+  for key in ("return", "constraint"):
+    mean, low, high = bootstrap_mean_ci([r[key] for r in per_run])
+    out[key] = {"mean": mean, "ci_low": low, "ci_high": high}
+  return out
+
+
 def _close(a: float, b: float, difference: dict[str, float], tolerance: float) -> bool:
   within = abs(a - b) <= tolerance * max(abs(b), 1e-9)
   return bool(within or difference["ci_low"] <= 0.0 <= difference["ci_high"])
@@ -109,14 +128,16 @@ def gate(fast: dict[str, Any], gym: dict[str, Any], tolerance: float = TOLERANCE
     transfer = (_close(fast_gym["return"]["mean"], fast_mjx["return"]["mean"], difference["return"], tolerance)
                 and _close(fast_gym["constraint"]["mean"], fast_mjx["constraint"]["mean"], difference[cost_key],
                            tolerance))
-    task = bool(fast_gym["return"]["mean"] >= gym_gym["return"]["ci_low"]
-                and fast_gym["constraint"]["mean"] <= max(threshold, gym_gym["constraint"]["ci_high"]))
+    fast_runs, gym_runs = _over_runs(per_run(fast, "gymnasium")), _over_runs(per_run(gym, "gymnasium"))
+    task = bool(fast_runs["return"]["mean"] >= gym_runs["return"]["ci_low"]
+                and fast_runs["constraint"]["mean"] <= max(threshold, gym_runs["constraint"]["ci_high"]))
     out["modes"][mode] = {
         "fast_policies_mjx_fast": fast_mjx, "fast_policies_gymnasium": fast_gym,
         "gym_policies_gymnasium": gym_gym, "gym_policies_mjx_gym": summary(gym, "mjx"),
         "gymnasium_minus_mjx_fast": difference,
         "per_run": {"fast_mjx": per_run(fast, "mjx"), "fast_gymnasium": per_run(fast, "gymnasium"),
                     "gym_gymnasium": per_run(gym, "gymnasium")},
+        "over_runs": {"fast_gymnasium": fast_runs, "gym_gymnasium": gym_runs},
         "transfer_pass": bool(transfer), "task_pass": task, "pass": bool(transfer and task)}
   out["pass"] = all(m["pass"] for m in out["modes"].values())
   return out
@@ -129,7 +150,8 @@ def _cell(stat: dict[str, float]) -> str:
 def markdown(env: str, result: dict[str, Any]) -> str:
   b = result["threshold"]
   lines = [f"{env}: b = {b:g} on the {result['cost_key'].replace('_', ' ')}; mean [95% interval] over the pooled "
-           "episodes of every run",
+           "episodes of every run, or over the runs' means (rows \"over runs\": each run's return / cost listed); "
+           "transfer compares the first two rows of a mode, task the two \"over runs\" rows",
            "",
            "| mode | policies | played in | return | constraint cost | pass |",
            "|---|---|---|---|---|---|"]
@@ -141,15 +163,113 @@ def markdown(env: str, result: dict[str, Any]) -> str:
             ("gym-trained", "Gymnasium", m["gym_policies_gymnasium"], f"task {'yes' if m['task_pass'] else 'NO'}")]
     for who, where, stat, verdict in rows:
       lines.append(f"| {mode} | {who} | {where} | {_cell(stat['return'])} | {_cell(stat['constraint'])} | {verdict} |")
+    for who, key in (("fast-trained", "fast_gymnasium"), ("gym-trained", "gym_gymnasium")):
+      stat = m["over_runs"][key]
+      runs = ", ".join(f"{r['return']:.0f} / {r['constraint']:.1f}" for r in m["per_run"][key])
+      lines.append(f"| {mode} | {who}, over runs ({runs}) | Gymnasium | {_cell(stat['return'])} | "
+                   f"{_cell(stat['constraint'])} | |")
   lines += ["", f"Gate: {'PASS' if result['pass'] else 'FAIL'}", ""]
   return "\n".join(lines)
 
 
+VARIANT_EDITS = ("euler", "nodamp", "contacts", "newtonI_L")
+DEFAULT_VARIANTS = ("", "euler,nodamp,newton1_4,contacts", "euler,nodamp,newton2_4,contacts",
+                    "euler,nodamp,newton2_8,contacts")
+
+
+def apply_variant(model: Any, edits: str, floor_geoms: Sequence[str] | None) -> None:
+  """Edit a Gymnasium MjModel in place: euler (integrator), nodamp (eulerdamp off), contacts (the fast
+  profile's floor contacts only), newtonI_L (I Newton iterations, L line-search steps)."""
+  import mujoco
+
+  from envs_mjx.physics import keep_only_floor_contacts
+
+  for edit in filter(None, edits.split(",")):
+    if edit == "euler":
+      model.opt.integrator = mujoco.mjtIntegrator.mjINT_EULER
+    elif edit == "nodamp":
+      model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_EULERDAMP
+    elif edit == "contacts":
+      if floor_geoms is not None:
+        keep_only_floor_contacts(model, tuple(floor_geoms))
+    elif edit.startswith("newton") and "_" in edit:
+      iterations, ls_iterations = edit[len("newton"):].split("_")
+      model.opt.iterations, model.opt.ls_iterations = int(iterations), int(ls_iterations)
+    else:
+      raise ValueError(f"unknown edit {edit!r}; edits: {', '.join(VARIANT_EDITS)}")
+
+
+def play_variants(folder: str, variants: Sequence[str], seeds: Sequence[int], episodes: int) -> dict[str, Any]:
+  """Mean-action return and discounted cost of every run's final policy in each variant of Gymnasium's model."""
+  from experiments.sweep import load_run_policy
+  from focops_jax import export, gym_backend
+  from focops_jax.train import make_train
+
+  config, num_runs, _ = load_sweep(folder)
+  task = make_train(config).env.env
+  floor_geoms = envs_fast_floor_geoms(task)
+  out = {}
+  for variant in variants:
+    per_run = []
+    for run in range(num_runs):
+      arrays = load_run_policy(folder, run)
+      policy = export.numpy_policy_from_params(arrays, config.obs_clip)
+      gym_env = gym_backend.make_gym_env(config.env, task, "shipped")
+      try:
+        apply_variant(gym_env.model, variant, floor_geoms)
+        played = gym_backend.run_gym_episodes(task, gym_env, policy, seeds, episodes, stochastic=False,
+                                              episode_length=task.config.episode_length,
+                                              cost_discount=task.config.cost_discount)
+      finally:
+        gym_env.close()
+      per_run.append({"return": float(np.mean(played["return"])),
+                      "discounted_cost": float(np.mean(played["discounted_cost"]))})
+    out[variant or "shipped"] = {"return": float(np.mean([r["return"] for r in per_run])),
+                                 "discounted_cost": float(np.mean([r["discounted_cost"] for r in per_run])),
+                                 "per_run": per_run}
+    print(f"  {config.env} {variant or 'shipped':<36} return {out[variant or 'shipped']['return']:9.1f}  "
+          f"discounted cost {out[variant or 'shipped']['discounted_cost']:7.1f}", flush=True)
+  return {"env": config.env, "sweep": folder, "physics_trained": config.physics, "variants": out}
+
+
+def envs_fast_floor_geoms(task: Any) -> tuple[str, ...] | None:
+  return type(task.config).physics_profiles["fast"].floor_geoms
+
+
+def _episodes_doc(played: dict[str, Any]) -> dict[str, Any]:
+  """What `gate` needs of a `play_sweep` result, as JSON: threshold, unit and every run's episodes."""
+  return {"threshold": played["threshold"], "discounted": played["discounted"],
+          "runs": [{backend: {mode: {name: np.asarray(v).tolist() for name, v in fields.items()}
+                              for mode, fields in modes.items()} for backend, modes in run.items()}
+                   for run in played["runs"]]}
+
+
+def rejudge(path: str, tolerance: float) -> int:
+  """The gate and the table again from the episodes a previous run stored in `path` (rewritten in place)."""
+  from focops_jax import outputs
+
+  with open(path) as f:
+    doc = json.load(f)
+  result = gate(doc["played"]["fast"], doc["played"]["gym"], tolerance)
+  doc.update(result)
+  table = markdown(doc["env"], result)
+  outputs.write_json(path, doc)
+  outputs.write_atomic(path[:-len(".json")] + ".md" if path.endswith(".json") else path + ".md", table)
+  print(table, flush=True)
+  return 0
+
+
 def main(argv: list[str] | None = None) -> int:
   parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-  parser.add_argument("--fast", required=True, help="a finished sweep trained under physics fast")
-  parser.add_argument("--gym", required=True, help="the same sweep trained under physics gym")
-  parser.add_argument("--out", required=True, help="output path without suffix (.json and .md are written)")
+  parser.add_argument("--fast", help="a finished sweep trained under physics fast")
+  parser.add_argument("--gym", help="the same sweep trained under physics gym")
+  parser.add_argument("--out", help="output path without suffix (.json and .md are written)")
+  parser.add_argument("--variants", nargs="*", default=None, metavar="SWEEP",
+                      help="play these sweeps' policies in Gymnasium with fast's edits one set at a time (--edits)")
+  parser.add_argument("--edits", nargs="*", default=list(DEFAULT_VARIANTS),
+                      help="--variants: the edit sets, comma-separated (\"\" = as shipped)")
+  parser.add_argument("--rejudge", default=None, metavar="OUT.json",
+                      help="recompute the gate and OUT.md from the episodes in this file (no playing)")
   parser.add_argument("--seeds", default="1000,1001,1002,1003,1004", help="evaluation seeds (unseen in training)")
   parser.add_argument("--episodes", type=int, default=2, help="episodes per evaluation seed and mode")
   parser.add_argument("--tolerance", type=float, default=TOLERANCE, help="relative tolerance of the transfer test")
@@ -157,6 +277,19 @@ def main(argv: list[str] | None = None) -> int:
   from experiments import grid
   from focops_jax import outputs
 
+  if args.rejudge:
+    return rejudge(args.rejudge, args.tolerance)
+  if args.variants is not None:
+    if not args.out:
+      parser.error("--variants needs --out FILE.json")
+    seeds = grid.parse_seeds("--seeds", args.seeds)
+    docs = [play_variants(folder, args.edits, seeds, args.episodes) for folder in args.variants]
+    outputs.write_json(args.out, {"gymnasium_physics": "shipped, then edited", "mode": "deterministic",
+                                  "seeds": list(seeds), "episodes_per_seed": args.episodes, "sweeps": docs,
+                                  "device": outputs.device_name(), "commit": outputs.git_commit()})
+    return 0
+  if not (args.fast and args.gym and args.out):
+    parser.error("--fast, --gym and --out are needed (or --rejudge OUT.json)")
   try:
     seeds = grid.parse_seeds("--seeds", args.seeds)
     if args.episodes < 1:
@@ -179,6 +312,7 @@ def main(argv: list[str] | None = None) -> int:
   result = gate(fast, gym, args.tolerance)
   table = markdown(fast_config.env, result)
   doc = {"env": fast_config.env, "algo": fast_config.algo, "fast_sweep": args.fast, "gym_sweep": args.gym,
+         "played": {name: _episodes_doc(played) for name, played in (("fast", fast), ("gym", gym))},
          "seeds": list(seeds), "episodes_per_seed": args.episodes, "gymnasium_physics": "shipped",
          "interval": "normal 95% bootstrap over the pooled episodes", **result,
          "training": {"fast": {"wall_s": fast["wall_s"], "device": fast["device"]},
