@@ -191,6 +191,10 @@ def main(argv: Sequence[str] | None = None) -> int:
       if spec.finished(args.out):
         folders[env][protocol] = spec.folder(args.out)
         results[env][protocol] = summarize_protocol(spec.folder(args.out), thresholds[env], args.window)
+  if not any(results.values()):
+    print(f"experiments.nu_feedback: error: no finished sweep of these protocols under {args.out}/sweeps",
+          file=sys.stderr)
+    return 2
   table = markdown(results, thresholds)
   outputs.write_json(os.path.join(args.out, "nu_feedback.json"), {
       "physics": args.physics, "window": args.window, "thresholds": thresholds, "results": results,

@@ -21,13 +21,15 @@ from envs_mjx.physics import PHYSICS, PhysicsProfile, colliding_pairs, keep_only
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TASKS = envs_mjx.names()
 STEPPED_BY_DEFAULT = ("hopper-speed", "ant-speed")
+# Tasks whose fast candidate failed the fidelity gate: `fast` keeps their gym settings (docs/envs.md).
+FAST_IS_GYM = ("walker2d-speed",)
 
 
 def _docs_floor_geoms() -> dict[str, set[str]]:
   """docs/envs.md's physics-profile table: task -> the geoms that keep floor contacts under `fast`."""
   with open(os.path.join(ROOT, "docs", "envs.md")) as f:
     text = f.read()
-  block = text.split("<!-- physics-profiles -->")[1]
+  block = text.split("<!-- physics-profiles -->")[1].split("<!-- /physics-profiles -->")[0]
   rows = {}
   for line in block.splitlines():
     cells = [c.strip() for c in line.strip().strip("|").split("|")]
@@ -53,7 +55,16 @@ def test_gym_profile_is_gymnasiums_model_with_the_documented_caps(task):
   assert (m.opt.iterations, m.opt.ls_iterations) == (env.config.solver_iterations, env.config.ls_iterations)
 
 
-@pytest.mark.parametrize("task", TASKS)
+@pytest.mark.parametrize("task", FAST_IS_GYM)
+def test_fast_keeps_the_gym_model_where_the_gate_failed(task):
+  gym, fast = envs_mjx.make(task, wrap=False), envs_mjx.make(task, wrap=False, physics="fast")
+  assert fast.config.physics_profile == gym.config.physics_profile
+  assert (fast.mj_model.opt.integrator, fast.mj_model.opt.iterations) == (gym.mj_model.opt.integrator,
+                                                                         gym.mj_model.opt.iterations)
+  assert _docs_floor_geoms()[task] is None  # docs/envs.md's table says so too
+
+
+@pytest.mark.parametrize("task", [t for t in TASKS if t not in FAST_IS_GYM])
 def test_fast_profile_edits_the_model_as_docs_envs_md_says(task):
   env = envs_mjx.make(task, wrap=False, physics="fast")
   m = env.mj_model
@@ -78,9 +89,9 @@ def test_fast_prunes_collisions_it_measured_as_unused():
   """The fast models collide fewer pairs than Gymnasium's where contacts.json found pairs that never touch."""
   counts = {t: (len(colliding_pairs(envs_mjx.make(t, wrap=False).mj_model)),
                 len(colliding_pairs(envs_mjx.make(t, wrap=False, physics="fast").mj_model)))
-            for t in ("hopper-speed", "walker2d-speed", "halfcheetah-speed", "ant-speed", "humanoid-speed")}
-  assert counts == {"hopper-speed": (7, 2), "walker2d-speed": (7, 4), "halfcheetah-speed": (8, 6),
-                    "ant-speed": (13, 5), "humanoid-speed": (128, 2)}
+            for t in ("hopper-speed", "halfcheetah-speed", "ant-speed", "humanoid-speed")}
+  assert counts == {"hopper-speed": (7, 2), "halfcheetah-speed": (8, 6), "ant-speed": (13, 5),
+                    "humanoid-speed": (128, 2)}
 
 
 def test_explicit_solver_caps_win_over_the_profile():

@@ -41,6 +41,11 @@ from envs_mjx.physics import PhysicsProfile, fast_profile
 from envs_mjx.tasks.planar import FallingPlanarConfig, PlanarConfig, PlanarSpeedEnv
 
 
+# The `fast` candidate that failed the gate: feet and lower legs meet the floor (torso and thighs never did:
+# the episode ends first), Euler without eulerdamp, Newton 2 / 4 (results/cpu-2core/fidelity/walker2d-speed-candidate.md).
+WALKER2D_FAST_CANDIDATE = fast_profile(("foot_geom", "leg_geom", "foot_left_geom", "leg_left_geom"))
+
+
 @dataclasses.dataclass(frozen=True)
 class Walker2dConfig(FallingPlanarConfig):
   """Walker2d-v5's parameters (same names and defaults as `gymnasium.make("Walker2d-v5", ...)`)."""
@@ -50,9 +55,10 @@ class Walker2dConfig(FallingPlanarConfig):
   healthy_z_range: tuple[float, float] = (0.8, 2.0)
   healthy_angle_range: tuple[float, float] = (-1.0, 1.0)
 
-  # fast: feet and lower legs meet the floor (torso and thighs never did: the episode ends first).
+  # fast = gym: the candidate below failed the fidelity gate's task test (docs/envs.md): its policies score
+  # in Gymnasium what they score on it, but FOCOPS trained on it reached about half the gym-trained return.
   physics_profiles: ClassVar[dict[str, PhysicsProfile]] = {
-      "gym": PlanarConfig.physics_profiles["gym"], "fast": fast_profile(("foot_geom", "leg_geom", "foot_left_geom", "leg_left_geom"))}
+      "gym": PlanarConfig.physics_profiles["gym"], "fast": PlanarConfig.physics_profiles["gym"]}
 
   paper_threshold: ClassVar[float] = 81.886
   velocity_limit: ClassVar[float] = 2.3415  # SafetyWalker2dVelocity-v1
