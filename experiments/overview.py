@@ -51,6 +51,7 @@ class Entry:
   device: str
   commit: str
   wall_complete: bool = True      # False: a resumed sweep from before totals were kept; wall_s is its last part
+  setup: str = "gym"              # physics profile, J_C-hat estimator and collection where not the defaults
 
   @property
   def cost_ratio(self) -> float:
@@ -99,8 +100,21 @@ def read_folder(folder: str, root: str) -> list[Entry]:
         episode_start="staggered" if config.get("stagger_episodes") else "together", seeds=len(members),
         return_ci=bootstrap_mean_ci(returns), cost_ci=bootstrap_mean_ci(costs), threshold=thresholds.pop(),
         wall_s=wall_s, compile_s=float(manifest.get("compile_s", math.nan)),
-        device=str(manifest.get("device", "?")), commit=str(manifest.get("commit", "?")), wall_complete=complete))
+        device=str(manifest.get("device", "?")), commit=str(manifest.get("commit", "?")), wall_complete=complete,
+        setup=setup_label(config, manifest.get("physics_profile"))))
   return entries
+
+
+def setup_label(config: dict[str, Any], profile: dict[str, Any] | None = None) -> str:
+  """`gym` or `fast (Newton i/l)`, then the J_C-hat estimator and the collection where not the defaults."""
+  physics = config.get("physics", "gym")  # sweeps from before the field ran Gymnasium's model
+  parts = [physics if physics == "gym" or not profile else
+           f"{physics} (Newton {profile['solver_iterations']}/{profile['ls_iterations']})"]
+  if config.get("jc_estimator", "finished_episodes") != "finished_episodes":
+    parts.append(f"J_C-hat {config['jc_estimator']}")
+  if config.get("reset_each_iteration"):
+    parts.append(f"reset each iteration, {config['num_envs']}×{config['unroll_length']}")
+  return ", ".join(parts)
 
 
 def collect(root: str) -> list[Entry]:
@@ -140,7 +154,8 @@ def table_rows(entries: Sequence[Entry]) -> list[dict[str, Any]]:
     ppo_return = reference.get(e.task, math.nan)
     rows.append({
         "task": e.task, "algo": e.algo, "folder": e.folder,
-        "point": " ".join(f"{k}={v:g}" for k, v in e.point), "episode_start": e.episode_start, "seeds": e.seeds,
+        "point": " ".join(f"{k}={v:g}" for k, v in e.point), "setup": e.setup, "episode_start": e.episode_start,
+        "seeds": e.seeds,
         "return": e.return_ci[0], "return_low": e.return_ci[1], "return_high": e.return_ci[2],
         "cost": e.cost_ci[0], "cost_low": e.cost_ci[1], "cost_high": e.cost_ci[2], "threshold": e.threshold,
         "cost_over_b": e.cost_ratio, "return_over_ppo": e.return_ci[0] / ppo_return,
@@ -155,15 +170,17 @@ def markdown(rows: Sequence[dict[str, Any]], root: str) -> str:
            "Per grid point: seed mean of the last-100-episode return and cost with a 95% bootstrap interval, "
            "the cost over b, the return over the task's unconstrained PPO (Table 5's normalisation). "
            "`together`: every env's first episode started at once (all sweeps from before `stagger_episodes`); "
-           "`staggered`: the default since (docs/focops.md). Wall time: every process of a resumed sweep; `≥`: a "
+           "`staggered`: the default since (docs/focops.md). Setup: the physics profile (docs/envs.md; sweeps "
+           "from before the profiles ran `gym`) and, where not the defaults, the J_C-hat estimator and the "
+           "collection (docs/focops.md). Wall time: every process of a resumed sweep; `≥`: a "
            "resumed sweep from before that was recorded, its last process only. "
            "Read results/README.md for what each means.", "",
-           "| task | algorithm | folder | point | first episodes | seeds | return | cost | b | cost / b | "
+           "| task | algorithm | folder | point | setup | first episodes | seeds | return | cost | b | cost / b | "
            "return / PPO | wall s (compile) | device | commit |",
-           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
   for r in rows:
     lines.append(
-        f"| {r['task']} | {r['algo']} | `{r['folder']}` | {r['point']} | {r['episode_start']} | {r['seeds']} | "
+        f"| {r['task']} | {r['algo']} | `{r['folder']}` | {r['point']} | {r['setup']} | {r['episode_start']} | {r['seeds']} | "
         f"{_ci((r['return'], r['return_low'], r['return_high']))} | {_ci((r['cost'], r['cost_low'], r['cost_high']))} | "
         f"{r['threshold']:g} | {_ratio(r['cost_over_b'])} | {_ratio(r['return_over_ppo'])} | "
         f"{'' if r['wall_complete'] else '≥ '}{r['wall_s']:.0f} ({r['compile_s']:.0f}) | {r['device']} | "

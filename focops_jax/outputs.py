@@ -38,8 +38,24 @@ def run_manifest(config: Any, extra: Mapping[str, Any] | None = None) -> dict[st
       "device": device_name(),
       "backend": jax.default_backend(),
   }
+  profile = physics_profile(fields)
+  if profile is not None:
+    manifest["physics_profile"] = profile
   manifest.update(extra or {})
   return manifest
+
+
+def physics_profile(fields: Mapping[str, Any]) -> dict[str, Any] | None:
+  """What the run's `physics` meant for its task in this code (integrator, eulerdamp, contacts, Newton caps),
+  so a run records the model it trained on, not only the profile's name; None for non-MJX envs."""
+  import envs_mjx
+
+  env = fields.get("env")
+  if env not in envs_mjx.names():
+    return None
+  task = envs_mjx.make_config(env, physics=fields.get("physics", "gym"))
+  return {"name": task.physics, **task.physics_profile.describe(), "solver_iterations": task.solver_iterations,
+          "ls_iterations": task.ls_iterations}
 
 
 def write_json(path: str, doc: Any) -> None:
