@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from focops_jax.config import TrainConfig
+from focops_jax.config import LATER_FIELDS, TrainConfig
 
 PARAMS_FILE = "params.npz"
 CONFIG_FILE = "config.json"
@@ -48,7 +48,9 @@ def config_from_json(fields: dict[str, Any], where: str) -> TrainConfig:
   unknown = sorted(set(fields) - set(known))
   if unknown:
     raise ValueError(f"{where}: config fields {unknown} are not TrainConfig fields (written by another version?)")
-  values = {}
+  # A field added after the run was recorded (or left out of its identity at that value) ran its old value,
+  # whatever today's default is.
+  values = {name: value for name, value in LATER_FIELDS.items() if name not in fields}
   for name, value in fields.items():
     if isinstance(value, list):
       value = tuple(value)
