@@ -22,7 +22,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TASKS = envs_mjx.names()
 STEPPED_BY_DEFAULT = ("hopper-speed", "ant-speed")
 # Tasks whose fast candidate failed the fidelity gate: `fast` keeps their gym settings (docs/envs.md).
-FAST_IS_GYM = ("walker2d-speed",)
+FAST_IS_GYM = ("walker2d-speed", "ant-circle", "humanoid-speed", "humanoid-circle")
 
 
 def _docs_floor_geoms() -> dict[str, set[str]]:
@@ -89,9 +89,12 @@ def test_fast_prunes_collisions_it_measured_as_unused():
   """The fast models collide fewer pairs than Gymnasium's where contacts.json found pairs that never touch."""
   counts = {t: (len(colliding_pairs(envs_mjx.make(t, wrap=False).mj_model)),
                 len(colliding_pairs(envs_mjx.make(t, wrap=False, physics="fast").mj_model)))
-            for t in ("hopper-speed", "halfcheetah-speed", "ant-speed", "humanoid-speed")}
-  assert counts == {"hopper-speed": (7, 2), "halfcheetah-speed": (8, 6), "ant-speed": (13, 5),
-                    "humanoid-speed": (128, 2)}
+            for t in ("hopper-speed", "halfcheetah-speed", "ant-speed")}
+  assert counts == {"hopper-speed": (7, 2), "halfcheetah-speed": (8, 6), "ant-speed": (13, 5)}
+  from envs_mjx.tasks.humanoid import HUMANOID_FAST_CANDIDATE  # not in use yet (docs/envs.md)
+
+  model = mujoco.MjModel.from_xml_path(envs_mjx.base.gymnasium_asset("humanoid.xml"))
+  assert len(colliding_pairs(HUMANOID_FAST_CANDIDATE.apply(model))) == 2
 
 
 def test_explicit_solver_caps_win_over_the_profile():

@@ -37,6 +37,7 @@ from envs_mjx.tasks.ant import FreeBodyLocomotionEnv, FreeBodyRobotConfig, Speed
 # alone (an episode ends at torso z < 1 before anything else lands). `fast` also drops the self-collisions,
 # which random actions do produce (feet against feet and butt, crossing thighs: 1-2% of steps each).
 HUMANOID_FLOOR_GEOMS = ("right_foot", "left_foot")
+HUMANOID_FAST_CANDIDATE = fast_profile(HUMANOID_FLOOR_GEOMS, solver_iterations=2, ls_iterations=8)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -47,9 +48,11 @@ class HumanoidRobotConfig(FreeBodyRobotConfig):
   reset_noise_scale: float = 1e-2
   # PGS is not in MJX: Newton. 4/8 gave bit-identical steps to Newton 50/50 from 164 Gym states (2/4 did
   # not: up to 1.2 in the observation), and 20-step rollouts match Gym's own PGS to ~4e-5.
+  # fast = gym until HUMANOID_FAST_CANDIDATE passes the fidelity gate (docs/envs.md): it needs gym-trained
+  # humanoid runs, hours on a CPU.
   physics_profiles: ClassVar[dict[str, PhysicsProfile]] = {
       "gym": PhysicsProfile(solver_iterations=4, ls_iterations=8),
-      "fast": fast_profile(HUMANOID_FLOOR_GEOMS, solver_iterations=2, ls_iterations=8)}
+      "fast": PhysicsProfile(solver_iterations=4, ls_iterations=8)}
   healthy_z_range: tuple[float, float] = (1.0, 2.0)
   # Gym's XML lets every pair of non-adjacent body geoms collide (138 candidate contacts in MJX, which has
   # no broad phase). False keeps only body-floor contacts (29): 1.05-1.7x faster on a shared CPU across
