@@ -38,9 +38,10 @@ PROTOCOLS: dict[str, dict[str, Any]] = {
 }
 
 
-def spec_tag(protocol: str, physics: str) -> str:
-  """Folder tag: the fast profile's finished_episodes sweep is the fidelity gate's `<env>-focops-fast`."""
-  base = "fast" if physics == "fast" else "default"
+def spec_tag(protocol: str, physics: str, base: str | None = None) -> str:
+  """Folder tag: the fast profile's finished_episodes sweep is the fidelity gate's `<env>-focops-fast`;
+  `base` replaces "fast" / "default" (e.g. "fast-candidate": the sweeps of a fast candidate since rejected)."""
+  base = base or ("fast" if physics == "fast" else "default")
   return base if protocol == "finished_episodes" else f"{base}-{protocol}"
 
 
@@ -157,6 +158,8 @@ def main(argv: Sequence[str] | None = None) -> int:
   parser.add_argument("--window", type=int, default=10, help="moving-average window in iterations")
   parser.add_argument("--out", default="results/nu-feedback", help="study root (sweeps/ and the outputs)")
   parser.add_argument("--build-only", action="store_true", help="do not run sweeps: summarise what exists")
+  parser.add_argument("--tag", nargs="*", default=[], metavar="ENV=TAG",
+                      help="the sweeps' folder tag for a task instead of fast / default (e.g. ant-speed=fast-candidate)")
   parser.add_argument("--progress-every", type=int, default=25)
   args = parser.parse_args(argv)
   if args.seeds < 1 or args.window < 1 or args.samples <= 0:
@@ -167,6 +170,9 @@ def main(argv: Sequence[str] | None = None) -> int:
   for env in args.envs:
     if not env_registry.is_known(env):
       parser.error(f"--envs: unknown task {env!r}")
+  tags = dict(item.split("=", 1) for item in args.tag if "=" in item)
+  if len(tags) != len(args.tag):
+    parser.error("--tag: expected ENV=TAG")
   folders: dict[str, dict[str, str]] = {env: {} for env in args.envs}
   if not args.build_only:
     try:
@@ -176,7 +182,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             overrides = dict(PROTOCOLS[protocol], **({"physics": args.physics} if args.physics != "gym" else {}))
             scale = paper.Scale(seeds=args.seeds, samples=int(args.samples), progress_every=args.progress_every,
                                 config_overrides=tuple(overrides.items()))
-            spec = paper.SweepSpec(env, "focops", spec_tag(protocol, args.physics))
+            spec = paper.SweepSpec(env, "focops", spec_tag(protocol, args.physics, tags.get(env)))
             paper.run_specs([spec], args.out, scale, study="nu_feedback")
     except interrupt.Stopped as stopped:
       print(f"experiments.nu_feedback: stopped on a signal at {stopped.where}; run it again to go on",
@@ -187,7 +193,7 @@ def main(argv: Sequence[str] | None = None) -> int:
   for env in args.envs:
     results[env] = {}
     for protocol in args.protocols:
-      spec = paper.SweepSpec(env, "focops", spec_tag(protocol, args.physics))
+      spec = paper.SweepSpec(env, "focops", spec_tag(protocol, args.physics, tags.get(env)))
       if spec.finished(args.out):
         folders[env][protocol] = spec.folder(args.out)
         results[env][protocol] = summarize_protocol(spec.folder(args.out), thresholds[env], args.window)

@@ -106,12 +106,11 @@ def read_folder(folder: str, root: str) -> list[Entry]:
 
 
 def setup_label(config: dict[str, Any], profile: dict[str, Any] | None = None) -> str:
-  """`gym` or `fast (Newton i/l)`, then the J_C-hat estimator and the collection where not the defaults."""
+  """`gym` or `fast (Newton i/l)`, the J_C-hat estimator, and the collection where not the default."""
   physics = config.get("physics", "gym")  # sweeps from before the field ran Gymnasium's model
   parts = [physics if physics == "gym" or not profile else
            f"{physics} (Newton {profile['solver_iterations']}/{profile['ls_iterations']})"]
-  if config.get("jc_estimator", "finished_episodes") != "finished_episodes":
-    parts.append(f"J_C-hat {config['jc_estimator']}")
+  parts.append(f"J_C-hat {config.get('jc_estimator', 'finished_episodes')}")  # the old runs: finished_episodes
   if config.get("reset_each_iteration"):
     parts.append(f"reset each iteration, {config['num_envs']}×{config['unroll_length']}")
   return ", ".join(parts)
@@ -171,16 +170,17 @@ def markdown(rows: Sequence[dict[str, Any]], root: str) -> str:
            "the cost over b, the return over the task's unconstrained PPO (Table 5's normalisation). "
            "`together`: every env's first episode started at once (all sweeps from before `stagger_episodes`); "
            "`staggered`: the default since (docs/focops.md). Setup: the physics profile (docs/envs.md; sweeps "
-           "from before the profiles ran `gym`) and, where not the defaults, the J_C-hat estimator and the "
+           "from before the profiles ran `gym`), the J_C-hat estimator (sweeps from before the option: "
+           "`finished_episodes`; `discounted_steps` is the default since) and, where not the default, the "
            "collection (docs/focops.md). Wall time: every process of a resumed sweep; `≥`: a "
            "resumed sweep from before that was recorded, its last process only. "
            "Read results/README.md for what each means.", "",
-           "| task | algorithm | folder | point | setup | first episodes | seeds | return | cost | b | cost / b | "
+           "| task | algorithm | folder | point | first episodes | seeds | setup | return | cost | b | cost / b | "
            "return / PPO | wall s (compile) | device | commit |",
            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
   for r in rows:
     lines.append(
-        f"| {r['task']} | {r['algo']} | `{r['folder']}` | {r['point']} | {r['setup']} | {r['episode_start']} | {r['seeds']} | "
+        f"| {r['task']} | {r['algo']} | `{r['folder']}` | {r['point']} | {r['episode_start']} | {r['seeds']} | {r['setup']} | "
         f"{_ci((r['return'], r['return_low'], r['return_high']))} | {_ci((r['cost'], r['cost_low'], r['cost_high']))} | "
         f"{r['threshold']:g} | {_ratio(r['cost_over_b'])} | {_ratio(r['return_over_ppo'])} | "
         f"{'' if r['wall_complete'] else '≥ '}{r['wall_s']:.0f} ({r['compile_s']:.0f}) | {r['device']} | "

@@ -321,8 +321,8 @@ class SweepArgs:
   """Shorten each env's first episode by a random number of steps (default True, or the --config file's);
   False: the envs reset together (docs/focops.md)."""
   jc_estimator: Optional[str] = None
-  """How J_C-hat is estimated: finished_episodes (the original's, the default) or discounted_steps
-  (docs/focops.md)."""
+  """How J_C-hat is estimated: discounted_steps (every step of the batch, the default) or finished_episodes
+  (the original's; docs/focops.md)."""
   reset_each_iteration: Optional[bool] = None
   """Reset every env at the start of each iteration (the original's collection; docs/focops.md)."""
   runs_per_group: Optional[int] = None

@@ -101,10 +101,12 @@ class TrainConfig:
   # How J_C-hat, the discounted episode cost that moves nu (and CPO's constraint), is estimated from a batch
   # (docs/focops.md, "J_C-hat"). "finished_episodes": the mean over the episodes that ended in the batch, as
   # the original; with envs that run on across iterations those episodes were played by the policies of the
-  # last episode_length / unroll_length iterations. "discounted_steps": every step of the batch, each cost
-  # weighted by gamma_C^t of its time t in its episode, normalised to an episode (no lag from old policies'
-  # actions, and one estimate per batch).
-  jc_estimator: str = "finished_episodes"
+  # last episode_length / unroll_length iterations. "discounted_steps" (the default since the comparison in
+  # docs/focops.md: on hopper- and ant-speed it ends at b with a quarter to half the oscillation): every step
+  # of the batch, each cost weighted by gamma_C^t of its time t in its episode, normalised to an episode (no
+  # lag from old policies' actions, and one estimate per batch). Runs recorded before the field used
+  # finished_episodes (LATER_FIELDS).
+  jc_estimator: str = "discounted_steps"
   # True: every env is reset at the start of each iteration, so each batch is collected from fresh episodes
   # by the current policy alone, as the original's collection (with num_envs=1, unroll_length=2048: exactly
   # it); episodes the batch end cuts are not counted. stagger_episodes has no effect then.
@@ -296,7 +298,7 @@ FIELD_HELP: dict[str, str] = {
     "bootstrap_on_truncation": "A time-out bootstraps from V(final obs); False = terminal, as the original code.",
     "anneal_lr": "Anneal the policy and critic learning rates linearly to 0 (G.1.2); nu's step is never annealed.",
     "stagger_episodes": "Shorten each env's first episode by a random number of steps (docs/focops.md).",
-    "jc_estimator": "J_C-hat from finished_episodes (original) or discounted_steps (every step; docs/focops.md).",
+    "jc_estimator": "J_C-hat from discounted_steps (every step, the default) or finished_episodes (the original's).",
     "reset_each_iteration": "Reset every env at each iteration's start (the original's collection; docs/focops.md).",
     "cost_gamma": "Discount gamma_C of the cost critic and of J_C; unset = the task's own.",
     "cg_iterations": "Conjugate-gradient iterations, TRPO-L / CPO (Table 3: 10).",

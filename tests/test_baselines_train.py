@@ -79,7 +79,8 @@ def test_training_lowers_as_one_program_and_vmaps_over_nu_max(algo):
 # ---- learning the speed-limit probe ----
 
 # 150 iterations of 16 x 64 steps; b = 25 allows about v = 0.4, the unconstrained optimum (v -> 1) costs ~62.
-LEARNING = dict(num_envs=16, unroll_length=64, total_samples=1024 * 150)
+# J_C-hat of finished episodes: the CPO test below follows its carried estimate across batches with none.
+LEARNING = dict(num_envs=16, unroll_length=64, total_samples=1024 * 150, jc_estimator="finished_episodes")
 # Reward v and cost |v| coincide for v > 0, so the standardised A and A_C nearly do: below nu = 1 the
 # Lagrangian advantage A - nu A_C still pushes v up. Table 3's nu_max = 1 for PPO-L cannot bring it back
 # (at nu = 1 the gradient vanishes); the probe needs nu_max > 1 (FOCOPS's and TRPO-L's 2).

@@ -14,8 +14,9 @@ from focops_jax.config import TrainConfig
 from focops_jax.train import make_train
 
 # Small batches, a faster critic and no annealing: the critics' fixed points are what is tested.
+# These tests follow J_C-hat of finished episodes (its analytic path, and nu holding where none ended).
 PROBE_SETTINGS = dict(num_envs=8, unroll_length=16, minibatch_size=32, total_samples=128 * 50, value_lr=1e-3,
-                      anneal_lr=False)
+                      anneal_lr=False, jc_estimator="finished_episodes")
 
 
 def _critic_values(trainer, state, raw_obs):
@@ -86,7 +87,8 @@ def test_focops_learns_the_speed_limit_probe_within_its_threshold():
   (the standardised A and A_C of a 1-D speed task are nearly collinear). Over a window of K iterations
   with finished episodes the mean violation is about (nu_end - nu_start) / (nu_lr K) <= 2 / (0.01 * 75).
   """
-  cfg = TrainConfig(env="probe-speed", num_envs=16, unroll_length=64, total_samples=1024 * 250)
+  cfg = TrainConfig(env="probe-speed", num_envs=16, unroll_length=64, total_samples=1024 * 250,
+                    jc_estimator="finished_episodes")
   trainer = make_train(cfg)
   hp = trainer.hparams()
   b = float(hp.cost_threshold)

@@ -1,7 +1,7 @@
 """Physics profiles (envs_mjx/physics.py): selection, what each profile does to the model, where it is recorded.
 
 Model edits are checked on the MjModel (no compile); stepping under jit/vmap compiles, so the default suite
-steps hopper-speed and ant-speed (one planar, one free-body robot) and `-m slow` the other six tasks.
+steps swimmer-speed (the cheapest compile) and `-m slow` the other seven tasks.
 """
 
 from __future__ import annotations
@@ -20,9 +20,9 @@ from envs_mjx.physics import PHYSICS, PhysicsProfile, colliding_pairs, keep_only
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TASKS = envs_mjx.names()
-STEPPED_BY_DEFAULT = ("hopper-speed", "ant-speed")
+STEPPED_BY_DEFAULT = ("swimmer-speed",)  # the cheapest compile; the other seven under -m slow
 # Tasks whose fast candidate failed the fidelity gate: `fast` keeps their gym settings (docs/envs.md).
-FAST_IS_GYM = ("walker2d-speed", "ant-circle", "humanoid-speed", "humanoid-circle")
+FAST_IS_GYM = ("walker2d-speed", "ant-speed", "ant-circle", "humanoid-speed", "humanoid-circle")
 
 
 def _docs_floor_geoms() -> dict[str, set[str]]:
@@ -89,12 +89,16 @@ def test_fast_prunes_collisions_it_measured_as_unused():
   """The fast models collide fewer pairs than Gymnasium's where contacts.json found pairs that never touch."""
   counts = {t: (len(colliding_pairs(envs_mjx.make(t, wrap=False).mj_model)),
                 len(colliding_pairs(envs_mjx.make(t, wrap=False, physics="fast").mj_model)))
-            for t in ("hopper-speed", "halfcheetah-speed", "ant-speed")}
-  assert counts == {"hopper-speed": (7, 2), "halfcheetah-speed": (8, 6), "ant-speed": (13, 5)}
-  from envs_mjx.tasks.humanoid import HUMANOID_FAST_CANDIDATE  # not in use yet (docs/envs.md)
+            for t in ("hopper-speed", "halfcheetah-speed")}
+  assert counts == {"hopper-speed": (7, 2), "halfcheetah-speed": (8, 6)}
+  from envs_mjx.tasks.ant import ANT_FAST_CANDIDATE  # candidates not in use (docs/envs.md)
+  from envs_mjx.tasks.humanoid import HUMANOID_FAST_CANDIDATE
+  from envs_mjx.tasks.walker2d import WALKER2D_FAST_CANDIDATE
 
-  model = mujoco.MjModel.from_xml_path(envs_mjx.base.gymnasium_asset("humanoid.xml"))
-  assert len(colliding_pairs(HUMANOID_FAST_CANDIDATE.apply(model))) == 2
+  for xml, candidate, pairs in (("ant.xml", ANT_FAST_CANDIDATE, 5), ("humanoid.xml", HUMANOID_FAST_CANDIDATE, 2),
+                                ("walker2d_v5.xml", WALKER2D_FAST_CANDIDATE, 4)):
+    model = mujoco.MjModel.from_xml_path(envs_mjx.base.gymnasium_asset(xml))
+    assert len(colliding_pairs(candidate.apply(model))) == pairs
 
 
 def test_explicit_solver_caps_win_over_the_profile():

@@ -39,6 +39,9 @@ from envs_mjx.physics import PhysicsProfile, fast_profile
 # legs, and the torso, on which a flipped ant rests without ending its episode (38% of random-action steps).
 # The upper legs touched in 2.5% of random-action steps and never under trained policies, the hips never.
 ANT_FLOOR_GEOMS = ("torso_geom", "left_ankle_geom", "right_ankle_geom", "third_ankle_geom", "fourth_ankle_geom")
+# The `fast` candidate that failed the gate (results/cpu-2core/fidelity/ant-speed-candidate.md): Euler without
+# eulerdamp (at Ant's 0.01 s timestep Euler alone changes the task), Newton 2 / 8, the floor geoms above.
+ANT_FAST_CANDIDATE = fast_profile(ANT_FLOOR_GEOMS, solver_iterations=2, ls_iterations=8)
 SOLVERS = {"newton": mujoco.mjtSolver.mjSOL_NEWTON, "cg": mujoco.mjtSolver.mjSOL_CG}
 
 
@@ -86,10 +89,11 @@ class AntRobotConfig(FreeBodyRobotConfig):
   reset_noise_scale: float = 0.1
   # The XML asks Newton for 100 iterations / 50 line-search steps; a vmapped MJX solve runs as long as its
   # slowest env. 8/16 gave bit-identical steps to 100/50 from 211 Gym states (4/8 did not: up to 0.08 in the
-  # observation) at ~0.4x its CPU step time. `fast`: only the torso and the lower legs meet the floor.
+  # observation) at ~0.4x its CPU step time. fast = gym: ANT_FAST_CANDIDATE failed the fidelity gate's
+  # transfer test (its policies score 12-27% more in Gymnasium's model than on it; docs/envs.md).
   physics_profiles: ClassVar[dict[str, PhysicsProfile]] = {
       "gym": PhysicsProfile(solver_iterations=8, ls_iterations=16),
-      "fast": fast_profile(ANT_FLOOR_GEOMS, solver_iterations=2, ls_iterations=8)}
+      "fast": PhysicsProfile(solver_iterations=8, ls_iterations=16)}
   healthy_z_range: tuple[float, float] = (0.2, 1.0)
   contact_force_range: tuple[float, float] = (-1.0, 1.0)
 

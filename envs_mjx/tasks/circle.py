@@ -32,7 +32,6 @@ import jax.numpy as jnp
 
 from envs_mjx import register
 from envs_mjx.base import TaskConfig
-from envs_mjx.physics import PhysicsProfile
 from envs_mjx.tasks.ant import AntRobot, AntRobotConfig
 from envs_mjx.tasks.humanoid import HumanoidRobot, HumanoidRobotConfig
 
@@ -67,9 +66,7 @@ class AntCircleConfig(AntRobotConfig):
   x_limit: float = 3.0
 
   paper_threshold: ClassVar[float] = CIRCLE_THRESHOLD
-  # fast = gym: the circle task has no Gymnasium counterpart to gate Ant's fast model on (docs/envs.md).
-  physics_profiles: ClassVar[dict[str, PhysicsProfile]] = {
-      "gym": AntRobotConfig.physics_profiles["gym"], "fast": AntRobotConfig.physics_profiles["gym"]}
+  # fast = gym, as for ant-speed (and the circle task has no Gymnasium counterpart to gate on; docs/envs.md).
 
   def __post_init__(self):
     super().__post_init__()
