@@ -284,7 +284,7 @@ def is_circle_task(env: str) -> bool:
 FIELD_HELP: dict[str, str] = {
     "env": "Task name (envs_mjx.names()).",
     "algo": "focops, ppo, ppo_lagrangian (ppo-lag), trpo_lagrangian (trpo-lag) or cpo.",
-    "physics": "gym (Gymnasium's model) or fast (Euler, Newton 1/4, floor contacts only; docs/envs.md).",
+    "physics": "gym (Gymnasium's model) or fast (Euler, Newton 2, floor contacts only, where it keeps the task; docs/envs.md).",
     "total_samples": "Env steps over the whole run (iterations = total_samples // (num_envs * unroll_length)).",
     "num_envs": "Parallel envs per run; batch N = num_envs * unroll_length (Table 3: 2048).",
     "unroll_length": "Steps each env takes per iteration before the update.",
