@@ -92,14 +92,11 @@ def prepare(name: str, num_envs: int, num_steps: int, overrides: dict | None = N
   from focops_jax.envs import make_env  # the MJX tasks plus any registered extra env (probe envs)
 
   overrides = dict(overrides or {})
-  if physics != "gym":
-    overrides["physics"] = physics
-  env = make_env(name, **overrides)
+  env = make_env(name, physics=physics, **overrides)
   if full_forward_reset:  # A/B: the auto-reset runs brax's full mjx.forward (see SafeMjxEnv.pipeline_init)
     env.unwrapped.full_forward_on_reset = True
   if newton_loop is not None:  # A/B: MJX's Newton while_loop as a fixed-length scan (SafeMjxEnv.newton_loop)
     env.unwrapped.newton_loop = newton_loop
-  overrides.pop("physics", None)  # a column of its own, not an override
   tag = results_io.join_tags("full_forward_reset" if full_forward_reset else None, newton_tag(newton_loop))
   row = dict(kind="env_only", env=name, num_envs=num_envs, num_runs=1, unroll_length=num_steps,
              batch_size=num_envs * num_steps, physics=physics, actions=actions,

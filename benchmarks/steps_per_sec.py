@@ -91,7 +91,7 @@ def measure_brax_ppo(s: Setting, iterations: int, lock_path: str | None = None) 
     jax.device_put_replicated = _api.device_put_replicated
   from brax.training.agents.ppo import train as ppo
 
-  env = envs_mjx.make(s.env, wrap=False, **({"physics": s.physics} if s.physics != "gym" else {}))  # brax wraps the bare task with its own episode/auto-reset wrappers
+  env = envs_mjx.make(s.env, wrap=False, physics=s.physics)  # brax wraps the bare task with its own episode/auto-reset wrappers
   sps: list[float] = []
 
   def progress(step, metrics):

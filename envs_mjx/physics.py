@@ -4,12 +4,11 @@
 
 - `gym`: Gymnasium's XML as shipped (its integrator, every collision it declares), with only the Newton caps
   each task documents. The parity tests against Gymnasium hold for it.
-- `fast`: per robot, the cheaper settings that brax's MJX robots use: Euler without implicit joint damping
-  instead of RK4 (one forward pass per substep instead of four), Newton with 1 iteration and 4 line-search
-  steps, and collisions only between the floor and the geoms that touch it in practice (measured:
-  benchmarks/contacts.py, benchmarks/results/contacts.json). Each change and its measured effect is listed
-  per task in docs/envs.md; whether a policy trained under `fast` keeps the task in Gymnasium's exact model
-  is the fidelity gate of docs/envs.md.
+- `fast`: on the tasks whose candidate (`fast_profile`) passed the fidelity gate of docs/envs.md, a cheaper
+  model: Euler without implicit joint damping instead of RK4 (one forward pass per substep instead of four),
+  Newton with 2 iterations (brax's 1 changed the task), and collisions only between the floor and the geoms
+  that touch it in practice (measured: benchmarks/contacts.py, benchmarks/results/contacts.json). On the
+  other tasks `fast` is `gym`'s settings; their candidates are kept as constants beside their configs.
 
 A profile is data on the task's config class (`TaskConfig.physics_profiles`); `TaskConfig.physics` picks one.
 """

@@ -207,7 +207,7 @@ def play_variants(folder: str, variants: Sequence[str], seeds: Sequence[int], ep
 
   config, num_runs, _ = load_sweep(folder)
   task = make_train(config).env.env
-  floor_geoms = envs_fast_floor_geoms(task)
+  floor_geoms = _fast_floor_geoms(task)
   out = {}
   for variant in variants:
     per_run = []
@@ -232,7 +232,7 @@ def play_variants(folder: str, variants: Sequence[str], seeds: Sequence[int], ep
   return {"env": config.env, "sweep": folder, "physics_trained": config.physics, "variants": out}
 
 
-def envs_fast_floor_geoms(task: Any) -> tuple[str, ...] | None:
+def _fast_floor_geoms(task: Any) -> tuple[str, ...] | None:
   return type(task.config).physics_profiles["fast"].floor_geoms
 
 

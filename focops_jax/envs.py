@@ -41,12 +41,16 @@ def is_known(name: str) -> bool:
   return name in _EXTRA_ENVS or name in envs_mjx.names()
 
 
-def make_env(name: str, **overrides) -> Any:
-  """The wrapped env `name`; `overrides` go to its config (e.g. `cost_discount`)."""
+def make_env(name: str, physics: str = "gym", **overrides) -> Any:
+  """The wrapped env `name` under `physics` (envs_mjx/physics.py); `overrides` go to its config (e.g.
+  `cost_discount`). Extra envs have one model only: they take physics "gym" and refuse any other."""
   _load_probe_envs()
   if name in _EXTRA_ENVS:
+    if physics != "gym":
+      raise ValueError(f"physics must be 'gym' for {name!r} (only the MJX tasks have physics profiles), "
+                       f"got {physics!r}")
     return _EXTRA_ENVS[name](**overrides)
-  return envs_mjx.make(name, **overrides)
+  return envs_mjx.make(name, physics=physics, **overrides)
 
 
 def default_cost_threshold(name: str) -> float:

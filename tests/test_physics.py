@@ -128,6 +128,11 @@ def test_train_config_records_physics_and_refuses_it_for_probe_envs():
     TrainConfig(env="hopper-speed", physics="exact")
   with pytest.raises(ValueError, match="must be 'gym' for 'probe-speed'"):
     TrainConfig(env="probe-speed", physics="fast")
+  from focops_jax import envs
+
+  with pytest.raises(ValueError, match="physics must be 'gym' for 'probe-speed'"):
+    envs.make_env("probe-speed", physics="fast")  # the env lookup itself refuses it too (benchmarks call it)
+  assert envs.make_env("probe-speed", physics="gym").episode_length == 100
 
 
 def test_resume_refuses_another_physics_and_accepts_checkpoints_older_than_the_field():
