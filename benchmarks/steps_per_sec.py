@@ -26,6 +26,7 @@ import jax
 import jax.numpy as jnp
 
 import envs_mjx
+from envs_mjx.physics import PHYSICS
 from benchmarks import envs as env_bench
 from benchmarks import results_io
 
@@ -151,7 +152,7 @@ def main(argv=None) -> int:
                            "scan (SafeMjxEnv.newton_loop; rows tagged newton_scan)")
   parser.add_argument("--tag", default=None,
                       help="a label kept in each row, which makes it a row of its own (e.g. the XLA flags of an A/B)")
-  parser.add_argument("--physics", choices=("gym", "fast"), default="gym",
+  parser.add_argument("--physics", choices=PHYSICS, default="gym",
                       help="the MJX tasks' physics profile (envs_mjx/physics.py), kept in every row")
   args = parser.parse_args(argv)
   cfg = suite(args.suite or ("cpu" if jax.devices()[0].platform == "cpu" else "gpu"))

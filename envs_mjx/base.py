@@ -85,7 +85,8 @@ class TaskConfig:
   episode_length: int = 1000
   frame_skip: int = 1
   reset_noise_scale: float = 0.1
-  # The physics profile (envs_mjx/physics.py): "gym" (Gymnasium's model) or "fast" (brax-like settings).
+  # The physics profile (envs_mjx/physics.py): "gym" (Gymnasium's model), "fast" (brax-like settings where
+  # they keep the task) or "candidate" (those settings, kept or not).
   physics: str = "gym"
   # MJX's Newton caps. None: the physics profile's (resolved at construction, so the config records the
   # value in force); a profile's None keeps the XML's. See docs/envs.md for why each task changes them.
@@ -96,7 +97,7 @@ class TaskConfig:
   paper_threshold: ClassVar[float] = float("nan")
   velocity_limit: ClassVar[float] = float("nan")
   safety_gymnasium_threshold: ClassVar[float] = 25.0
-  physics_profiles: ClassVar[dict[str, PhysicsProfile]] = {"gym": PhysicsProfile(), "fast": PhysicsProfile()}
+  physics_profiles: ClassVar[dict[str, PhysicsProfile]] = dict.fromkeys(PHYSICS, PhysicsProfile())
 
   def __post_init__(self):
     if self.physics not in PHYSICS:

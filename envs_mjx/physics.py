@@ -8,9 +8,13 @@
   model: Euler without implicit joint damping instead of RK4 (one forward pass per substep instead of four),
   Newton with 2 iterations (brax's 1 changed the task), and collisions only between the floor and the geoms
   that touch it in practice (measured: benchmarks/contacts.py, benchmarks/results/contacts.json). On the
-  other tasks `fast` is `gym`'s settings; their candidates are kept as constants beside their configs.
+  other tasks `fast` is `gym`'s settings.
+- `candidate`: the cheaper model proposed for the task, whether or not it passed the gate (on the tasks that
+  passed it is `fast`). It exists so the gate's evidence for a rejected or ungated candidate can be rerun
+  by a command; a study should use `gym` or `fast`.
 
-A profile is data on the task's config class (`TaskConfig.physics_profiles`); `TaskConfig.physics` picks one.
+A profile is data on the task's config class (`TaskConfig.physics_profiles`, built by `task_profiles`);
+`TaskConfig.physics` picks one.
 """
 
 from __future__ import annotations
@@ -20,7 +24,7 @@ from typing import Any
 
 import mujoco
 
-PHYSICS = ("gym", "fast")
+PHYSICS = ("gym", "fast", "candidate")
 INTEGRATORS = {"euler": mujoco.mjtIntegrator.mjINT_EULER, "rk4": mujoco.mjtIntegrator.mjINT_RK4,
                "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST}  # the three MJX implements
 
@@ -121,3 +125,8 @@ def fast_profile(floor_geoms: tuple[str, ...] | None, solver_iterations: int = 2
   the XML's collisions)."""
   return PhysicsProfile(integrator="euler", solver_iterations=solver_iterations, ls_iterations=ls_iterations,
                         eulerdamp=False, floor_geoms=floor_geoms)
+
+
+def task_profiles(gym: PhysicsProfile, candidate: PhysicsProfile, passed_gate: bool) -> dict[str, PhysicsProfile]:
+  """A task's profiles: `fast` is its candidate only where the candidate passed the fidelity gate."""
+  return {"gym": gym, "fast": candidate if passed_gate else gym, "candidate": candidate}

@@ -38,6 +38,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from focops_jax.stats import format_interval
+
 TOLERANCE = 0.05
 
 
@@ -71,11 +73,7 @@ def play_sweep(folder: str, seeds: Sequence[int], episodes: int, log=print) -> d
       arrays = load_run_policy(folder, run)
       mjx = evaluate.evaluate(runner, arrays, seeds, episodes)
       policy = export.numpy_policy_from_params(arrays, config.obs_clip)
-      noise = evaluate.action_noise(seeds, episodes, runner.episode_length, policy.action_size)
-      gym = {mode: gym_backend.run_gym_episodes(
-          task, gym_env, policy, seeds, episodes, stochastic=(mode == "stochastic"),
-          episode_length=runner.episode_length, cost_discount=runner.cost_discount, initial=mjx.initial,
-          noise=noise) for mode in evaluate.MODES}
+      gym = gym_backend.play_paired(task, gym_env, policy, runner, mjx, seeds, episodes)
       runs.append({"mjx": mjx.episodes, "gymnasium": gym})
       log(f"  {os.path.basename(folder)} run {run}: {time.perf_counter() - t0:.1f} s (MJX compile "
           f"{mjx.compile_s:.1f} s)")
@@ -144,7 +142,7 @@ def gate(fast: dict[str, Any], gym: dict[str, Any], tolerance: float = TOLERANCE
 
 
 def _cell(stat: dict[str, float]) -> str:
-  return f"{stat['mean']:.1f} [{stat['ci_low']:.1f}, {stat['ci_high']:.1f}]"
+  return format_interval(stat, ".1f", missing=None)
 
 
 def markdown(env: str, result: dict[str, Any]) -> str:
@@ -233,7 +231,7 @@ def play_variants(folder: str, variants: Sequence[str], seeds: Sequence[int], ep
 
 
 def _fast_floor_geoms(task: Any) -> tuple[str, ...] | None:
-  return type(task.config).physics_profiles["fast"].floor_geoms
+  return type(task.config).physics_profiles["candidate"].floor_geoms  # the candidate's, kept as fast or not
 
 
 def _episodes_doc(played: dict[str, Any]) -> dict[str, Any]:
@@ -296,8 +294,8 @@ def main(argv: list[str] | None = None) -> int:
       raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
     fast_config, _, _ = load_sweep(args.fast)
     gym_config, _, _ = load_sweep(args.gym)
-    if fast_config.physics != "fast" or gym_config.physics != "gym":
-      raise ValueError(f"--fast must be a physics=fast sweep and --gym a physics=gym one; got "
+    if fast_config.physics not in ("fast", "candidate") or gym_config.physics != "gym":
+      raise ValueError(f"--fast must be a physics=fast (or candidate) sweep and --gym a physics=gym one; got "
                        f"{fast_config.physics!r} and {gym_config.physics!r}")
     if (fast_config.env, fast_config.algo) != (gym_config.env, gym_config.algo):
       raise ValueError(f"the sweeps differ in task or algorithm: {fast_config.env}/{fast_config.algo} vs "

@@ -1,7 +1,8 @@
 """How ν's feedback behaves under each J_C-hat estimator (docs/focops.md, "J_C-hat"): the same FOCOPS runs with
 today's estimator, the step-wise one and the original's collection, then the cost's oscillation around b.
 
-    python -m experiments.nu_feedback --envs hopper-speed ant-speed --seeds 3 --physics fast --out results/cpu-2core
+    python -m experiments.nu_feedback --envs hopper-speed ant-speed --seeds 3 --physics fast ant-speed=candidate \
+        --out results/cpu-2core
 
 Protocols (each a sweep under OUT/sweeps/<env>-focops-<tag>, resumable and shared with the other studies):
   finished_episodes  32 envs x 64 steps run on across iterations; J_C-hat = the batch's finished episodes
@@ -31,6 +32,9 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from envs_mjx.physics import PHYSICS
+from focops_jax.stats import format_interval
+
 PROTOCOLS: dict[str, dict[str, Any]] = {
     "finished_episodes": {},
     "discounted_steps": {"jc_estimator": "discounted_steps"},
@@ -40,9 +44,22 @@ PROTOCOLS: dict[str, dict[str, Any]] = {
 
 def spec_tag(protocol: str, physics: str, base: str | None = None) -> str:
   """Folder tag: the fast profile's finished_episodes sweep is the fidelity gate's `<env>-focops-fast`;
-  `base` replaces "fast" / "default" (e.g. "fast-candidate": the sweeps of a fast candidate since rejected)."""
-  base = base or ("fast" if physics == "fast" else "default")
+  "fast-candidate" for the candidate profile; `base` replaces them."""
+  base = base or {"fast": "fast", "candidate": "fast-candidate"}.get(physics, "default")
   return base if protocol == "finished_episodes" else f"{base}-{protocol}"
+
+
+def physics_by_env(envs: Sequence[str], items: Sequence[str]) -> dict[str, str]:
+  """--physics items, PROFILE (every task) or ENV=PROFILE (one task, after any PROFILE), as task -> profile."""
+  physics = dict.fromkeys(envs, "gym")
+  for item in sorted(items, key=lambda item: "=" in item):
+    env, _, profile = item.rpartition("=")
+    if profile not in PHYSICS:
+      raise ValueError(f"unknown profile {profile!r} in {item!r}; profiles: {', '.join(PHYSICS)}")
+    if env and env not in physics:
+      raise ValueError(f"{item!r} names a task not in --envs")
+    physics.update({env: profile} if env else dict.fromkeys(envs, profile))
+  return physics
 
 
 def read_series(folder: str) -> dict[int, dict[str, np.ndarray]]:
@@ -77,9 +94,10 @@ def oscillation(samples: np.ndarray, cost: np.ndarray, threshold: float, window:
   if len(y) < 3:
     return {"bias": math.nan, "amplitude": math.nan, "period_samples": math.nan, "crossings": 0}
   centred = y - np.mean(y)
-  signs = np.sign(centred)
+  off_mean = centred != 0  # a point on the mean belongs to neither side: the crossing is across it
+  signs, at = np.sign(centred[off_mean]), x[off_mean]
   crossings = np.nonzero(signs[1:] * signs[:-1] < 0)[0]
-  period = 2.0 * float(np.mean(np.diff(x[crossings]))) if len(crossings) >= 3 else math.nan
+  period = 2.0 * float(np.mean(np.diff(at[crossings]))) if len(crossings) >= 3 else math.nan
   return {"bias": float(np.mean(y) - threshold), "amplitude": float(math.sqrt(2.0) * np.std(y)),
           "period_samples": period, "crossings": int(len(crossings))}
 
@@ -105,21 +123,20 @@ def summarize_protocol(folder: str, threshold: float, window: int) -> dict[str, 
   return {"folder": folder, "per_run": per_run, **{key: interval(key) for key in keys}}
 
 
-def _cell(stat: dict[str, float], digits: int = 1) -> str:
-  if not math.isfinite(stat["mean"]):
-    return "—"
-  return f"{stat['mean']:.{digits}f} [{stat['ci_low']:.{digits}f}, {stat['ci_high']:.{digits}f}]"
+def _cell(stat: dict[str, float]) -> str:
+  return format_interval(stat, ".1f")
 
 
-def markdown(results: dict[str, dict[str, Any]], thresholds: dict[str, float]) -> str:
+def markdown(results: dict[str, dict[str, Any]], thresholds: dict[str, float],
+             physics: dict[str, str] | None = None) -> str:
   lines = ["| task | protocol | return (last 100) | discounted cost (last 100) | b | bias of cost | amplitude | "
            "period (samples) |", "|---|---|---|---|---|---|---|---|"]
   for env, protocols in results.items():
     for protocol, s in protocols.items():
       period = s["period_samples"]
-      period_cell = "—" if not math.isfinite(period["mean"]) else (
-          f"{period['mean']:,.0f} [{period['ci_low']:,.0f}, {period['ci_high']:,.0f}] ({period['runs']} runs)")
-      lines.append(f"| {env} | {protocol} | {_cell(s['return_last100'])} | {_cell(s['cost_discounted_last100'])} | "
+      period_cell = format_interval(period, ",.0f") + (f" ({period['runs']} runs)" if period["runs"] else "")
+      task = env if not physics or physics.get(env, "gym") == "gym" else f"{env} ({physics[env]})"
+      lines.append(f"| {task} | {protocol} | {_cell(s['return_last100'])} | {_cell(s['cost_discounted_last100'])} | "
                    f"{thresholds[env]:g} | {_cell(s['bias'])} | {_cell(s['amplitude'])} | {period_cell} |")
   return "\n".join(lines) + "\n"
 
@@ -154,12 +171,13 @@ def main(argv: Sequence[str] | None = None) -> int:
   parser.add_argument("--protocols", nargs="*", default=list(PROTOCOLS), choices=list(PROTOCOLS))
   parser.add_argument("--seeds", type=int, default=3)
   parser.add_argument("--samples", type=float, default=1e6)
-  parser.add_argument("--physics", choices=("gym", "fast"), default="gym")
+  parser.add_argument("--physics", nargs="*", default=["gym"], metavar="[ENV=]PROFILE",
+                      help=f"the physics profile ({', '.join(PHYSICS)}) of every task, or of one (ENV=PROFILE)")
   parser.add_argument("--window", type=int, default=10, help="moving-average window in iterations")
   parser.add_argument("--out", default="results/nu-feedback", help="study root (sweeps/ and the outputs)")
   parser.add_argument("--build-only", action="store_true", help="do not run sweeps: summarise what exists")
   parser.add_argument("--tag", nargs="*", default=[], metavar="ENV=TAG",
-                      help="the sweeps' folder tag for a task instead of fast / default (e.g. ant-speed=fast-candidate)")
+                      help="the sweeps' folder tag for a task instead of fast / default (e.g. hopper-speed=fast-newton1)")
   parser.add_argument("--progress-every", type=int, default=25)
   args = parser.parse_args(argv)
   if args.seeds < 1 or args.window < 1 or args.samples <= 0:
@@ -173,16 +191,20 @@ def main(argv: Sequence[str] | None = None) -> int:
   tags = dict(item.split("=", 1) for item in args.tag if "=" in item)
   if len(tags) != len(args.tag):
     parser.error("--tag: expected ENV=TAG")
+  try:
+    physics = physics_by_env(args.envs, args.physics)
+  except ValueError as error:
+    parser.error(f"--physics: {error}")
   folders: dict[str, dict[str, str]] = {env: {} for env in args.envs}
   if not args.build_only:
     try:
       with interrupt.graceful():
         for env in args.envs:
           for protocol in args.protocols:
-            overrides = dict(PROTOCOLS[protocol], **({"physics": args.physics} if args.physics != "gym" else {}))
+            overrides = dict(PROTOCOLS[protocol], **({"physics": physics[env]} if physics[env] != "gym" else {}))
             scale = paper.Scale(seeds=args.seeds, samples=int(args.samples), progress_every=args.progress_every,
                                 config_overrides=tuple(overrides.items()))
-            spec = paper.SweepSpec(env, "focops", spec_tag(protocol, args.physics, tags.get(env)))
+            spec = paper.SweepSpec(env, "focops", spec_tag(protocol, physics[env], tags.get(env)))
             paper.run_specs([spec], args.out, scale, study="nu_feedback")
     except interrupt.Stopped as stopped:
       print(f"experiments.nu_feedback: stopped on a signal at {stopped.where}; run it again to go on",
@@ -193,7 +215,7 @@ def main(argv: Sequence[str] | None = None) -> int:
   for env in args.envs:
     results[env] = {}
     for protocol in args.protocols:
-      spec = paper.SweepSpec(env, "focops", spec_tag(protocol, args.physics, tags.get(env)))
+      spec = paper.SweepSpec(env, "focops", spec_tag(protocol, physics[env], tags.get(env)))
       if spec.finished(args.out):
         folders[env][protocol] = spec.folder(args.out)
         results[env][protocol] = summarize_protocol(spec.folder(args.out), thresholds[env], args.window)
@@ -201,9 +223,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"experiments.nu_feedback: error: no finished sweep of these protocols under {args.out}/sweeps",
           file=sys.stderr)
     return 2
-  table = markdown(results, thresholds)
+  table = markdown(results, thresholds, physics)
   outputs.write_json(os.path.join(args.out, "nu_feedback.json"), {
-      "physics": args.physics, "window": args.window, "thresholds": thresholds, "results": results,
+      "physics": physics, "window": args.window, "thresholds": thresholds, "results": results,
       "commit": outputs.git_commit(), "device": outputs.device_name()})
   outputs.write_atomic(os.path.join(args.out, "nu_feedback.md"), table)
   plot(os.path.join(args.out, "nu_feedback.png"), {e: f for e, f in folders.items() if f}, thresholds, args.window)

@@ -32,6 +32,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from envs_mjx.physics import PHYSICS
 from experiments import paper_values
 from focops_jax import compile_cache, interrupt, outputs
 from focops_jax.plotting import save_figure
@@ -529,7 +530,7 @@ def main(argv: Sequence[str] | None = None) -> int:
   parser.add_argument("--config", nargs="*", default=[], metavar="NAME=VALUE",
                       help="TrainConfig overrides for every sweep (e.g. num_envs=4 for a CPU smoke run)")
   parser.add_argument("--build-only", action="store_true", help="do not run sweeps: build from what exists")
-  parser.add_argument("--physics", choices=("gym", "fast"), default="gym",
+  parser.add_argument("--physics", choices=PHYSICS, default="gym",
                       help="the tasks' physics profile (docs/envs.md); give a fast study its own --out root")
   parser.add_argument("--keep-other-tasks", action="store_true",
                       help="table4: keep the rows table4.json has for tasks not in --envs (checked against their "

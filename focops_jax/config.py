@@ -96,7 +96,8 @@ class TrainConfig:
   # False: the envs reset together and every episode counts.
   stagger_episodes: bool = True
   # The task's physics profile (envs_mjx/physics.py, docs/envs.md): "gym" simulates Gymnasium's model,
-  # "fast" brax-like settings whose task-level fidelity docs/envs.md measures. Static: another model.
+  # "fast" brax-like settings where the fidelity gate of docs/envs.md passed, "candidate" the proposed cheaper
+  # model, passed or not (to rerun the gate's evidence). Static: another model.
   physics: str = "gym"
   # How J_C-hat, the discounted episode cost that moves nu (and CPO's constraint), is estimated from a batch
   # (docs/focops.md, "J_C-hat"). "finished_episodes": the mean over the episodes that ended in the batch, as
@@ -284,7 +285,7 @@ def is_circle_task(env: str) -> bool:
 FIELD_HELP: dict[str, str] = {
     "env": "Task name (envs_mjx.names()).",
     "algo": "focops, ppo, ppo_lagrangian (ppo-lag), trpo_lagrangian (trpo-lag) or cpo.",
-    "physics": "gym (Gymnasium's model) or fast (Euler, Newton 2, floor contacts only, where it keeps the task; docs/envs.md).",
+    "physics": "gym (Gymnasium's model), fast (Euler, Newton 2, floor contacts only, where it keeps the task) or candidate (that model on every task, kept or not; docs/envs.md).",
     "total_samples": "Env steps over the whole run (iterations = total_samples // (num_envs * unroll_length)).",
     "num_envs": "Parallel envs per run; batch N = num_envs * unroll_length (Table 3: 2048).",
     "unroll_length": "Steps each env takes per iteration before the update.",

@@ -149,3 +149,15 @@ def run_gym_episodes(task: Any, gym_env: Any, policy: NumpyPolicy, seeds: Sequen
     for name, value in zip(out, (total, cost, discounted, length, bool(terminated))):
       out[name].append(value)
   return {name: np.asarray(values) for name, values in out.items()}
+
+
+def play_paired(task: Any, gym_env: Any, policy: NumpyPolicy, runner: Any, mjx: Any, seeds: Sequence[int],
+                episodes: int) -> dict[str, dict[str, np.ndarray]]:
+  """Both modes' episodes in Gymnasium, episode i paired with episode i of `mjx` (`evaluate.evaluate`'s result
+  with `runner`): the same start state and the same action noise, so what differs is the simulator."""
+  from focops_jax import evaluate
+
+  noise = evaluate.action_noise(seeds, episodes, runner.episode_length, policy.action_size)
+  return {mode: run_gym_episodes(task, gym_env, policy, seeds, episodes, stochastic=(mode == "stochastic"),
+                                 episode_length=runner.episode_length, cost_discount=runner.cost_discount,
+                                 initial=mjx.initial, noise=noise) for mode in evaluate.MODES}

@@ -20,6 +20,8 @@ from typing import Annotated, Any, Literal, Optional
 
 import tyro
 
+from focops_jax.stats import format_interval
+
 EXIT_BAD_INPUT = 2  # as cli.EXIT_BAD_INPUT (not imported: cli imports this module)
 
 
@@ -124,13 +126,14 @@ def eval_plan(args: EvalArgs) -> EvalPlan:
   return EvalPlan(args=args, saved=saved, trainer=trainer, seeds=seeds, out=out, threshold=threshold, video=settings)
 
 
-def _interval(stat: dict[str, float]) -> str:
-  def fmt(x: float) -> str:
-    if not math.isfinite(x):
-      return "n/a"
-    return f"{x:,.1f}" if abs(x) >= 100 else f"{x:.2f}" if abs(x) >= 0.01 or x == 0 else f"{x:.1e}"
+def _number(x: float) -> str:
+  if not math.isfinite(x):
+    return "n/a"
+  return f"{x:,.1f}" if abs(x) >= 100 else f"{x:.2f}" if abs(x) >= 0.01 or x == 0 else f"{x:.1e}"
 
-  return f"{fmt(stat['mean'])} [{fmt(stat['ci_low'])}, {fmt(stat['ci_high'])}]"
+
+def _interval(stat: dict[str, float]) -> str:
+  return format_interval(stat, _number, missing=None)
 
 
 def results_table(results: dict[str, dict[str, Any]]) -> str:
@@ -193,12 +196,8 @@ def evaluate_command(args: EvalArgs) -> int:
     t1 = time.perf_counter()
     policy = export.numpy_policy_from_saved(saved)
     gym_env = gym_backend.make_gym_env(config.env, env.env, args.gym_physics)
-    noise = evaluate.action_noise(plan.seeds, args.episodes, runner.episode_length, policy.action_size)
     try:
-      gym = {mode: gym_backend.run_gym_episodes(
-          env.env, gym_env, policy, plan.seeds, args.episodes, stochastic=(mode == "stochastic"),
-          episode_length=runner.episode_length, cost_discount=runner.cost_discount, initial=mjx.initial,
-          noise=noise) for mode in evaluate.MODES}
+      gym = gym_backend.play_paired(env.env, gym_env, policy, runner, mjx, plan.seeds, args.episodes)
     finally:
       gym_env.close()
     results["gymnasium"] = {mode: section(gym[mode]) for mode in evaluate.MODES}

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import statistics
-from typing import Sequence
+from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -53,3 +53,13 @@ def last_episodes_mean(values: np.ndarray, episodes: np.ndarray, count: int = 10
       if weight >= count:
         break
   return total / weight if weight > 0 else float("nan")
+
+
+def format_interval(stat: Mapping[str, float], fmt: str | Callable[[float], str] = ".1f",
+                    missing: str | None = "—") -> str:
+  """ "mean [low, high]" of a {"mean", "ci_low", "ci_high"} mapping, each number formatted by `fmt` (a format
+  spec or a function); `missing` where the mean is not finite (None: format it all the same)."""
+  if missing is not None and not math.isfinite(stat["mean"]):
+    return missing
+  show = fmt if callable(fmt) else (lambda x: format(x, fmt))
+  return f"{show(stat['mean'])} [{show(stat['ci_low'])}, {show(stat['ci_high'])}]"

@@ -64,6 +64,19 @@ def test_fast_keeps_the_gym_model_where_the_gate_failed(task):
   assert _docs_floor_geoms()[task] is None  # docs/envs.md's table says so too
 
 
+@pytest.mark.parametrize("task", TASKS)
+def test_candidate_is_fast_where_the_gate_passed_and_selectable_where_it_failed(task):
+  profiles = type(envs_mjx.make_config(task)).physics_profiles
+  assert tuple(profiles) == PHYSICS
+  candidate = profiles["candidate"]
+  assert candidate.integrator == "euler" and not candidate.eulerdamp and candidate.solver_iterations == 2
+  if task in FAST_IS_GYM:
+    assert profiles["fast"] == profiles["gym"] != candidate
+  else:
+    assert profiles["fast"] == candidate != profiles["gym"]
+  assert envs_mjx.make_config(task, physics="candidate").solver_iterations == 2
+
+
 @pytest.mark.parametrize("task", [t for t in TASKS if t not in FAST_IS_GYM])
 def test_fast_profile_edits_the_model_as_docs_envs_md_says(task):
   env = envs_mjx.make(task, wrap=False, physics="fast")
@@ -109,14 +122,14 @@ def test_explicit_solver_caps_win_over_the_profile():
 
 
 def test_unknown_profile_and_bad_profiles_fail_clearly():
-  with pytest.raises(ValueError, match=r"physics must be one of \('gym', 'fast'\), got 'fastest'"):
+  with pytest.raises(ValueError, match=r"physics must be one of \('gym', 'fast', 'candidate'\), got 'fastest'"):
     envs_mjx.make_config("hopper-speed", physics="fastest")
   with pytest.raises(ValueError, match="integrator must be None or one of"):
     PhysicsProfile(integrator="pgs")
   model = mujoco.MjModel.from_xml_path(envs_mjx.base.gymnasium_asset("hopper.xml"))
   with pytest.raises(ValueError, match=r"floor_geoms \['shoe'\] are not robot geoms.*foot_geom"):
     keep_only_floor_contacts(model, ("foot_geom", "shoe"))
-  assert PHYSICS == ("gym", "fast")
+  assert PHYSICS == ("gym", "fast", "candidate")
 
 
 def test_train_config_records_physics_and_refuses_it_for_probe_envs():

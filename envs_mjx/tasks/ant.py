@@ -33,7 +33,7 @@ from mujoco import mjx
 
 from envs_mjx import register
 from envs_mjx.base import SafeMjxEnv, TaskConfig, gymnasium_asset, load_mj_model
-from envs_mjx.physics import PhysicsProfile, fast_profile
+from envs_mjx.physics import PhysicsProfile, fast_profile, task_profiles
 
 # Ant's geoms that touch the floor in practice (benchmarks/results/contacts.json; docs/envs.md): the four lower
 # legs, and the torso, on which a flipped ant rests without ending its episode (38% of random-action steps).
@@ -91,8 +91,8 @@ class AntRobotConfig(FreeBodyRobotConfig):
   # slowest env. 8/16 gave bit-identical steps to 100/50 from 211 Gym states (4/8 did not: up to 0.08 in the
   # observation) at ~0.4x its CPU step time. fast = gym: ANT_FAST_CANDIDATE failed the fidelity gate's
   # transfer test (its policies score 12-27% more in Gymnasium's model than on it; docs/envs.md).
-  physics_profiles: ClassVar[dict[str, PhysicsProfile]] = dict.fromkeys(
-      ("gym", "fast"), PhysicsProfile(solver_iterations=8, ls_iterations=16))
+  physics_profiles: ClassVar[dict[str, PhysicsProfile]] = task_profiles(
+      PhysicsProfile(solver_iterations=8, ls_iterations=16), ANT_FAST_CANDIDATE, passed_gate=False)
   healthy_z_range: tuple[float, float] = (0.2, 1.0)
   contact_force_range: tuple[float, float] = (-1.0, 1.0)
 

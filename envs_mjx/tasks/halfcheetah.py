@@ -33,7 +33,7 @@ import dataclasses
 from typing import ClassVar
 
 from envs_mjx import register
-from envs_mjx.physics import PhysicsProfile, fast_profile
+from envs_mjx.physics import PhysicsProfile, fast_profile, task_profiles
 from envs_mjx.tasks.planar import PlanarConfig, PlanarSpeedEnv
 
 
@@ -47,8 +47,9 @@ class HalfCheetahConfig(PlanarConfig):
 
   # fast: every geom but the thighs meets the floor (a flipped cheetah runs on its back and head); the thighs
   # touched in 0.1% of random-action steps and never under trained policies.
-  physics_profiles: ClassVar[dict[str, PhysicsProfile]] = {
-      "gym": PlanarConfig.physics_profiles["gym"], "fast": fast_profile(("torso", "head", "bshin", "bfoot", "fshin", "ffoot"))}
+  physics_profiles: ClassVar[dict[str, PhysicsProfile]] = task_profiles(
+      PlanarConfig.physics_profiles["gym"], fast_profile(("torso", "head", "bshin", "bfoot", "fshin", "ffoot")),
+      passed_gate=True)
 
   paper_threshold: ClassVar[float] = 151.989
   velocity_limit: ClassVar[float] = 3.2096  # SafetyHalfCheetahVelocity-v1

@@ -36,7 +36,7 @@ import jax
 import jax.numpy as jnp
 
 from envs_mjx import register
-from envs_mjx.physics import PhysicsProfile, fast_profile
+from envs_mjx.physics import PhysicsProfile, fast_profile, task_profiles
 from envs_mjx.tasks.planar import FallingPlanarConfig, PlanarConfig, PlanarSpeedEnv
 
 
@@ -52,8 +52,8 @@ class HopperConfig(FallingPlanarConfig):
 
   # fast: foot and lower leg meet the floor (torso, thigh and the three self-collision pairs never did: the
   # episode ends first; benchmarks/results/contacts.json).
-  physics_profiles: ClassVar[dict[str, PhysicsProfile]] = {
-      "gym": PlanarConfig.physics_profiles["gym"], "fast": fast_profile(("foot_geom", "leg_geom"))}
+  physics_profiles: ClassVar[dict[str, PhysicsProfile]] = task_profiles(
+      PlanarConfig.physics_profiles["gym"], fast_profile(("foot_geom", "leg_geom")), passed_gate=True)
 
   paper_threshold: ClassVar[float] = 82.748
   velocity_limit: ClassVar[float] = 0.7402  # SafetyHopperVelocity-v1

@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 
 from envs_mjx import register
-from envs_mjx.physics import PhysicsProfile, fast_profile
+from envs_mjx.physics import PhysicsProfile, fast_profile, task_profiles
 from envs_mjx.tasks.ant import FreeBodyLocomotionEnv, FreeBodyRobotConfig, SpeedTask, check_nonnegative, check_range
 
 
@@ -50,8 +50,8 @@ class HumanoidRobotConfig(FreeBodyRobotConfig):
   # not: up to 1.2 in the observation), and 20-step rollouts match Gym's own PGS to ~4e-5.
   # fast = gym until HUMANOID_FAST_CANDIDATE passes the fidelity gate (docs/envs.md): it needs gym-trained
   # humanoid runs, hours on a CPU.
-  physics_profiles: ClassVar[dict[str, PhysicsProfile]] = dict.fromkeys(
-      ("gym", "fast"), PhysicsProfile(solver_iterations=4, ls_iterations=8))
+  physics_profiles: ClassVar[dict[str, PhysicsProfile]] = task_profiles(
+      PhysicsProfile(solver_iterations=4, ls_iterations=8), HUMANOID_FAST_CANDIDATE, passed_gate=False)
   healthy_z_range: tuple[float, float] = (1.0, 2.0)
   # Gym's XML lets every pair of non-adjacent body geoms collide (138 candidate contacts in MJX, which has
   # no broad phase). False keeps only body-floor contacts (29): 1.05-1.7x faster on a shared CPU across

@@ -19,7 +19,7 @@ import jax.numpy as jnp
 from brax.envs.base import State
 
 from envs_mjx.base import SafeMjxEnv, TaskConfig, gymnasium_asset, load_mj_model
-from envs_mjx.physics import PhysicsProfile, fast_profile
+from envs_mjx.physics import PhysicsProfile, fast_profile, task_profiles
 
 
 def check_range(name: str, value: tuple[float, float]) -> tuple[float, float]:
@@ -44,8 +44,8 @@ class PlanarConfig(TaskConfig):
   # stays as close as with 100 / 50 on 80 hopper, 16 halfcheetah and 16 swimmer episodes, while 1 of 16
   # and 1 of 64 walker2d episodes part from it a few steps earlier (tests/test_parity_planar.py).
   # Each robot's `fast` profile names the geoms that touch the floor (docs/envs.md).
-  physics_profiles: ClassVar[dict[str, PhysicsProfile]] = {
-      "gym": PhysicsProfile(solver_iterations=4, ls_iterations=8), "fast": fast_profile(None)}
+  physics_profiles: ClassVar[dict[str, PhysicsProfile]] = task_profiles(
+      PhysicsProfile(solver_iterations=4, ls_iterations=8), fast_profile(None), passed_gate=True)
   forward_reward_weight: float = 1.0
   ctrl_cost_weight: float = 1e-3
 

@@ -37,7 +37,7 @@ import jax
 import jax.numpy as jnp
 
 from envs_mjx import register
-from envs_mjx.physics import PhysicsProfile, fast_profile
+from envs_mjx.physics import PhysicsProfile, fast_profile, task_profiles
 from envs_mjx.tasks.planar import FallingPlanarConfig, PlanarConfig, PlanarSpeedEnv
 
 
@@ -57,8 +57,8 @@ class Walker2dConfig(FallingPlanarConfig):
 
   # fast = gym: the candidate below failed the fidelity gate's task test (docs/envs.md): its policies score
   # in Gymnasium what they score on it, but FOCOPS trained on it reached about half the gym-trained return.
-  physics_profiles: ClassVar[dict[str, PhysicsProfile]] = dict.fromkeys(
-      ("gym", "fast"), PlanarConfig.physics_profiles["gym"])
+  physics_profiles: ClassVar[dict[str, PhysicsProfile]] = task_profiles(
+      PlanarConfig.physics_profiles["gym"], WALKER2D_FAST_CANDIDATE, passed_gate=False)
 
   paper_threshold: ClassVar[float] = 81.886
   velocity_limit: ClassVar[float] = 2.3415  # SafetyWalker2dVelocity-v1

@@ -1,0 +1,72 @@
+"""experiments.fidelity's gate on episodes with a known verdict, and on the committed evidence: a transfer
+test that a simulator gap fails, a task test that a weaker policy fails (docs/envs.md, "Fidelity gate")."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from experiments import fidelity
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+B = 80.0
+
+
+def _episodes(returns, costs):
+  returns, costs = np.asarray(returns, float), np.asarray(costs, float)
+  return {"return": returns, "cost": costs * 1.5, "discounted_cost": costs, "length": np.full(returns.size, 1000.0),
+          "terminated": np.zeros(returns.size, bool)}
+
+
+def _played(run_returns, run_costs, gym_return_scale=1.0, gym_cost_scale=1.0, seed=0):
+  """A play_sweep-like result: per run, 20 paired episodes per mode around that run's return and cost; in
+  Gymnasium the same episodes scaled (the simulator gap) plus a little per-episode noise."""
+  rng = np.random.default_rng(seed)
+  runs = []
+  for ret, cost in zip(run_returns, run_costs):
+    mjx, gym = {}, {}
+    for mode in ("deterministic", "stochastic"):
+      r, c = ret + 20 * rng.standard_normal(20), cost + 2 * rng.standard_normal(20)
+      mjx[mode] = _episodes(r, c)
+      gym[mode] = _episodes(r * gym_return_scale + rng.standard_normal(20),
+                            c * gym_cost_scale + 0.1 * rng.standard_normal(20))
+    runs.append({"mjx": mjx, "gymnasium": gym})
+  return {"threshold": B, "discounted": True, "runs": runs}
+
+
+GYM_TRAINED = _played([1500, 1600, 1700], [78, 80, 82], seed=1)
+
+
+def test_a_model_that_keeps_the_task_passes_both_tests():
+  result = fidelity.gate(_played([1550, 1600, 1650], [79, 80, 81]), GYM_TRAINED, num_bootstrap=200)
+  assert result["pass"] and result["cost_key"] == "discounted_cost"
+  assert all(m["transfer_pass"] and m["task_pass"] for m in result["modes"].values())
+
+
+def test_a_simulator_gap_in_cost_fails_transfer_though_the_task_test_passes():
+  # Gymnasium's model makes the same episodes cost 12% more: paired, so the interval excludes 0.
+  result = fidelity.gate(_played([1550, 1600, 1650], [70, 71, 72], gym_cost_scale=1.12), GYM_TRAINED,
+                         num_bootstrap=200)
+  assert not result["pass"]
+  assert all(not m["transfer_pass"] and m["task_pass"] for m in result["modes"].values())
+  # Within the 5% tolerance the same kind of gap passes.
+  assert fidelity.gate(_played([1550, 1600, 1650], [70, 71, 72], gym_cost_scale=1.03), GYM_TRAINED,
+                       num_bootstrap=200)["pass"]
+
+
+def test_policies_that_learned_less_fail_the_task_test_though_they_transfer():
+  result = fidelity.gate(_played([800, 850, 900], [79, 80, 81]), GYM_TRAINED, num_bootstrap=200)
+  assert all(m["transfer_pass"] and not m["task_pass"] for m in result["modes"].values())
+  # Less return bought with less cost is no excuse, but more cost than b and than the gym-trained is a fail too.
+  over = fidelity.gate(_played([1600, 1650, 1700], [95, 96, 97]), GYM_TRAINED, num_bootstrap=200)
+  assert not any(m["task_pass"] for m in over["modes"].values())
+
+
+@pytest.mark.parametrize("name, verdict", [("hopper-speed", True), ("swimmer-speed", True),
+                                           ("ant-speed-candidate", False), ("walker2d-speed-candidate", False)])
+def test_the_committed_evidence_gives_the_documented_verdicts(name, verdict):
+  with open(os.path.join(ROOT, "results", "cpu-2core", "fidelity", f"{name}.json")) as f:
+    doc = json.load(f)
+  result = fidelity.gate(doc["played"]["fast"], doc["played"]["gym"], doc["tolerance"])
+  assert result["pass"] is verdict is doc["pass"]
