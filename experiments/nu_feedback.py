@@ -49,6 +49,36 @@ def spec_tag(protocol: str, physics: str, base: str | None = None) -> str:
   return base if protocol == "finished_episodes" else f"{base}-{protocol}"
 
 
+PAPER_LAYOUT = (32, 64)  # num_envs x unroll_length of the paper preset (batch 2,048)
+
+
+def parse_layout(text: str) -> tuple[int, int]:
+  """ "256x8" -> (256, 8)."""
+  try:
+    num_envs, unroll = (int(part) for part in text.lower().split("x"))
+  except ValueError:
+    raise ValueError(f"expected NUM_ENVSxUNROLL (e.g. 256x8), got {text!r}") from None
+  if num_envs < 1 or unroll < 1:
+    raise ValueError(f"expected positive sizes, got {text!r}")
+  return num_envs, unroll
+
+
+def runs_of(protocols: Sequence[str],
+            layouts: Sequence[tuple[int, int]]) -> list[tuple[str, str, str, dict[str, Any]]]:
+  """(result key, protocol, folder-tag suffix, config overrides) per protocol and collection layout. The reference
+  protocol has its own collection (1 env x 2,048), so it runs once whatever the layouts."""
+  out = []
+  for protocol in protocols:
+    for layout in ([PAPER_LAYOUT] if protocol == "reference" else layouts):
+      if layout == PAPER_LAYOUT:
+        out.append((protocol, protocol, "", dict(PROTOCOLS[protocol])))
+      else:
+        name = f"{layout[0]}x{layout[1]}"
+        out.append((f"{protocol} {name}", protocol, f"-{name}",
+                    {**PROTOCOLS[protocol], "num_envs": layout[0], "unroll_length": layout[1]}))
+  return out
+
+
 def physics_by_env(envs: Sequence[str], items: Sequence[str]) -> dict[str, str]:
   """--physics items, PROFILE (every task) or ENV=PROFILE (one task, after any PROFILE), as task -> profile."""
   physics = dict.fromkeys(envs, "gym")
@@ -149,12 +179,13 @@ def plot(path: str, folders: dict[str, dict[str, str]], thresholds: dict[str, fl
 
   envs = list(folders)
   fig, axes = plt.subplots(len(envs), 1, figsize=(9, 3.2 * len(envs)), squeeze=False)
+  keys = list(dict.fromkeys(key for env in envs for key in folders[env]))  # one colour per protocol/layout
   for ax, env in zip(axes[:, 0], envs):
-    for protocol, folder in folders[env].items():
+    for key, folder in folders[env].items():
       runs = read_series(folder)
       for i, (run, s) in enumerate(sorted(runs.items())):
-        ax.plot(s["samples"], smooth(s["cost"], window), color=f"C{list(PROTOCOLS).index(protocol)}", lw=1,
-                alpha=0.8, label=protocol if i == 0 else None)
+        ax.plot(s["samples"], smooth(s["cost"], window), color=f"C{keys.index(key)}", lw=1,
+                alpha=0.8, label=key if i == 0 else None)
     ax.axhline(thresholds[env], color="k", ls="--", lw=1, label="b")
     ax.set_title(f"{env}: discounted cost of finished episodes, {window}-iteration moving average, every run")
     ax.set_xlabel("samples")
@@ -173,6 +204,9 @@ def main(argv: Sequence[str] | None = None) -> int:
   parser.add_argument("--samples", type=float, default=1e6)
   parser.add_argument("--physics", nargs="*", default=["gym"], metavar="[ENV=]PROFILE",
                       help=f"the physics profile ({', '.join(PHYSICS)}) of every task, or of one (ENV=PROFILE)")
+  parser.add_argument("--layouts", nargs="*", default=["32x64"], metavar="NxU",
+                      help="collection layouts (num_envs x unroll_length) for the two estimator protocols; "
+                           "the reference keeps its own")
   parser.add_argument("--window", type=int, default=10, help="moving-average window in iterations")
   parser.add_argument("--out", default="results/nu-feedback", help="study root (sweeps/ and the outputs)")
   parser.add_argument("--build-only", action="store_true", help="do not run sweeps: summarise what exists")
@@ -195,16 +229,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     physics = physics_by_env(args.envs, args.physics)
   except ValueError as error:
     parser.error(f"--physics: {error}")
+  try:
+    runs = runs_of(args.protocols, [parse_layout(layout) for layout in args.layouts])
+  except ValueError as error:
+    parser.error(f"--layouts: {error}")
   folders: dict[str, dict[str, str]] = {env: {} for env in args.envs}
   if not args.build_only:
     try:
       with interrupt.graceful():
         for env in args.envs:
-          for protocol in args.protocols:
-            overrides = dict(PROTOCOLS[protocol], **({"physics": physics[env]} if physics[env] != "gym" else {}))
+          for _, protocol, suffix, overrides in runs:
+            overrides = dict(overrides, **({"physics": physics[env]} if physics[env] != "gym" else {}))
             scale = paper.Scale(seeds=args.seeds, samples=int(args.samples), progress_every=args.progress_every,
                                 config_overrides=tuple(overrides.items()))
-            spec = paper.SweepSpec(env, "focops", spec_tag(protocol, physics[env], tags.get(env)))
+            spec = paper.SweepSpec(env, "focops", spec_tag(protocol, physics[env], tags.get(env)) + suffix)
             paper.run_specs([spec], args.out, scale, study="nu_feedback")
     except interrupt.Stopped as stopped:
       print(f"experiments.nu_feedback: stopped on a signal at {stopped.where}; run it again to go on",
@@ -214,11 +252,11 @@ def main(argv: Sequence[str] | None = None) -> int:
   results: dict[str, dict[str, Any]] = {}
   for env in args.envs:
     results[env] = {}
-    for protocol in args.protocols:
-      spec = paper.SweepSpec(env, "focops", spec_tag(protocol, physics[env], tags.get(env)))
+    for key, protocol, suffix, _ in runs:
+      spec = paper.SweepSpec(env, "focops", spec_tag(protocol, physics[env], tags.get(env)) + suffix)
       if spec.finished(args.out):
-        folders[env][protocol] = spec.folder(args.out)
-        results[env][protocol] = summarize_protocol(spec.folder(args.out), thresholds[env], args.window)
+        folders[env][key] = spec.folder(args.out)
+        results[env][key] = summarize_protocol(spec.folder(args.out), thresholds[env], args.window)
   if not any(results.values()):
     print(f"experiments.nu_feedback: error: no finished sweep of these protocols under {args.out}/sweeps",
           file=sys.stderr)

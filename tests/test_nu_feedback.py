@@ -71,3 +71,18 @@ def test_summarize_protocol_reads_every_run_and_intervals_its_measures(tmp_path)
   table = nu_feedback.markdown({"hopper-speed": {"reference": summary}}, {"hopper-speed": 80.0},
                                {"hopper-speed": "fast"})
   assert "| hopper-speed (fast) | reference | 1000.5 [" in table
+
+
+def test_layouts_run_each_estimator_protocol_once_per_layout_and_the_reference_once():
+  runs = nu_feedback.runs_of(["finished_episodes", "discounted_steps", "reference"],
+                             [nu_feedback.PAPER_LAYOUT, nu_feedback.parse_layout("256x8")])
+  assert [(key, suffix) for key, _, suffix, _ in runs] == [
+      ("finished_episodes", ""), ("finished_episodes 256x8", "-256x8"), ("discounted_steps", ""),
+      ("discounted_steps 256x8", "-256x8"), ("reference", "")]
+  overrides = {key: o for key, _, _, o in runs}
+  assert overrides["discounted_steps 256x8"] == {"jc_estimator": "discounted_steps", "num_envs": 256,
+                                                 "unroll_length": 8}
+  assert overrides["reference"]["num_envs"] == 1 and overrides["finished_episodes"] == {}
+  for bad in ("256", "0x8", "axb"):
+    with pytest.raises(ValueError, match="expected"):
+      nu_feedback.parse_layout(bad)
