@@ -25,6 +25,7 @@ import jax
 import jax.numpy as jnp
 
 from benchmarks import results_io
+from focops_jax import metadata
 
 
 LOCK: str | None = None  # see benchmarks/envs.py: parallel processes compile together, time one at a time
@@ -141,7 +142,7 @@ def main(argv=None) -> int:
   global LOCK
   LOCK = args.lock
   out = args.out or os.path.join(results_io.RESULTS_DIR, f"profile-{results_io.device_slug()}.json")
-  print(f"device: {results_io.device_name()} -> {out}", flush=True)
+  print(f"device: {metadata.device_name()} -> {out}", flush=True)
   for runs in args.runs:
     row = profile(args.env, runs, args.iterations, args.repeats, _parse_overrides(args.env_override),
                   _parse_overrides(args.config_override))

@@ -9,33 +9,15 @@ from __future__ import annotations
 import json
 import os
 import re
-import subprocess
-import tempfile
-from importlib import metadata
 from typing import Any, Iterable
 
 import jax
 
+from focops_jax.metadata import device_name, git_commit, versions, write_atomic
+
 RESULTS_DIR = os.path.join(os.path.dirname(__file__), "results")
 # physics / actions: absent (None) in rows measured before the physics profiles (gym, fixed actions).
 ROW_KEY = ("kind", "env", "num_envs", "num_runs", "unroll_length", "num_devices", "physics", "actions")
-PACKAGES = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "brax", "flax", "optax", "chex", "numpy")
-
-
-def device_name() -> str:
-  device = jax.devices()[0]
-  return getattr(device, "device_kind", str(device)) if device.platform != "cpu" else _cpu_name()
-
-
-def _cpu_name() -> str:
-  try:
-    with open("/proc/cpuinfo") as f:
-      for line in f:
-        if line.startswith("model name"):
-          return f"CPU {line.split(':', 1)[1].strip()} ({os.cpu_count()} cores)"
-  except OSError:
-    pass
-  return f"CPU ({os.cpu_count()} cores)"
 
 
 def device_slug(name: str | None = None) -> str:
@@ -44,34 +26,6 @@ def device_slug(name: str | None = None) -> str:
     return f"cpu-{os.cpu_count()}core"
   slug = re.sub(r"[^a-z0-9]+", "-", name.lower()).strip("-")
   return slug.replace("-80gb-hbm3", "").replace("-hbm3", "")
-
-
-def git_commit() -> str:
-  """The commit of the code this process runs: read once, when this module is imported, and kept, so that a
-  sweep whose checkout moves on while it runs still names the commit it started from in every file."""
-  global _COMMIT
-  if _COMMIT is None:
-    _COMMIT = _read_git_commit()
-  return _COMMIT
-
-
-_COMMIT: str | None = None
-
-
-def _read_git_commit() -> str:
-  if os.environ.get("FOCOPS_GIT_COMMIT"):  # set by whoever runs an exported tree (its .git may be another's)
-    return os.environ["FOCOPS_GIT_COMMIT"]
-  try:
-    out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                         cwd=os.path.dirname(__file__), check=True).stdout.strip()
-    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True,
-                           text=True, cwd=os.path.dirname(__file__)).stdout.strip()
-    return out + ("-dirty" if dirty else "")
-  except (OSError, subprocess.CalledProcessError):
-    return os.environ.get("FOCOPS_GIT_COMMIT", "unknown")
-
-
-git_commit()  # now, while the checkout is the one whose code this process has loaded
 
 
 def join_tags(*parts: str | None) -> str:
@@ -83,31 +37,6 @@ def without_persistent_cache() -> None:
   """Benchmarks time real compiles: no program may come from a persistent compilation cache, even where the
   user's JAX_COMPILATION_CACHE_DIR points at one. Call before the first compile."""
   jax.config.update("jax_enable_compilation_cache", False)
-
-
-def versions() -> dict[str, str]:
-  found = {}
-  for name in PACKAGES:
-    try:
-      found[name] = metadata.version(name)
-    except metadata.PackageNotFoundError:
-      pass
-  return found
-
-
-def write_atomic(path: str, text: str) -> None:
-  """Write via a temp file in the same folder and rename, so a crash never leaves half a file."""
-  folder = os.path.dirname(os.path.abspath(path))
-  os.makedirs(folder, exist_ok=True)
-  fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=os.path.basename(path))
-  try:
-    with os.fdopen(fd, "w") as f:
-      f.write(text)
-    os.replace(tmp, path)
-  except BaseException:
-    if os.path.exists(tmp):
-      os.unlink(tmp)
-    raise
 
 
 def row_key(row: dict[str, Any]) -> tuple:

@@ -23,6 +23,7 @@ import numpy as np
 
 import envs_mjx
 from benchmarks import results_io
+from focops_jax import metadata
 
 REFERENCE = (100, 50)
 
@@ -106,8 +107,8 @@ def main(argv=None) -> int:
   key = lambda r: (r["env"], r["solver_iterations"], r["ls_iterations"])
   measured = {key(r) for r in rows}
   keep = [r for r in previous if key(r) not in measured]
-  results_io.write_atomic(args.out, json.dumps(dict(device=results_io.device_name(), commit=results_io.git_commit(),
-                                                    versions=results_io.versions(), rows=keep + rows), indent=1) + "\n")
+  metadata.write_atomic(args.out, json.dumps(dict(device=metadata.device_name(), commit=metadata.git_commit(),
+                                                    versions=metadata.versions(), rows=keep + rows), indent=1) + "\n")
   return 0
 
 

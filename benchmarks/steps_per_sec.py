@@ -29,6 +29,7 @@ import envs_mjx
 from envs_mjx.physics import PHYSICS
 from benchmarks import envs as env_bench
 from benchmarks import results_io
+from focops_jax import metadata
 
 
 @dataclasses.dataclass(frozen=True)
@@ -165,7 +166,7 @@ def main(argv=None) -> int:
   from focops_jax import probe_envs  # noqa: F401  (registers probe-* envs, used by the smoke suite)
   env = args.env or cfg["env"]
   out = args.out or results_io.default_results_path()
-  print(f"device: {results_io.device_name()} -> {out}", flush=True)
+  print(f"device: {metadata.device_name()} -> {out}", flush=True)
 
   if args.newton_loop is not None:
     from envs_mjx.base import SafeMjxEnv

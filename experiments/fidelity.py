@@ -244,7 +244,7 @@ def _episodes_doc(played: dict[str, Any]) -> dict[str, Any]:
 
 def rejudge(path: str, tolerance: float) -> int:
   """The gate and the table again from the episodes a previous run stored in `path` (rewritten in place)."""
-  from focops_jax import outputs
+  from focops_jax import metadata, outputs
 
   with open(path) as f:
     doc = json.load(f)
@@ -252,7 +252,7 @@ def rejudge(path: str, tolerance: float) -> int:
   doc.update(result)
   table = markdown(doc["env"], result)
   outputs.write_json(path, doc)
-  outputs.write_atomic(path[:-len(".json")] + ".md" if path.endswith(".json") else path + ".md", table)
+  metadata.write_atomic(path[:-len(".json")] + ".md" if path.endswith(".json") else path + ".md", table)
   print(table, flush=True)
   return 0
 
@@ -273,7 +273,7 @@ def main(argv: list[str] | None = None) -> int:
   parser.add_argument("--tolerance", type=float, default=TOLERANCE, help="relative tolerance of the transfer test")
   args = parser.parse_args(argv)
   from experiments import grid
-  from focops_jax import outputs
+  from focops_jax import metadata, outputs
 
   if args.rejudge:
     return rejudge(args.rejudge, args.tolerance)
@@ -284,7 +284,7 @@ def main(argv: list[str] | None = None) -> int:
     docs = [play_variants(folder, args.edits, seeds, args.episodes) for folder in args.variants]
     outputs.write_json(args.out, {"gymnasium_physics": "shipped, then edited", "mode": "deterministic",
                                   "seeds": list(seeds), "episodes_per_seed": args.episodes, "sweeps": docs,
-                                  "device": outputs.device_name(), "commit": outputs.git_commit()})
+                                  "device": metadata.device_name(), "commit": metadata.git_commit()})
     return 0
   if not (args.fast and args.gym and args.out):
     parser.error("--fast, --gym and --out are needed (or --rejudge OUT.json)")
@@ -315,10 +315,10 @@ def main(argv: list[str] | None = None) -> int:
          "interval": "normal 95% bootstrap over the pooled episodes", **result,
          "training": {"fast": {"wall_s": fast["wall_s"], "device": fast["device"]},
                       "gym": {"wall_s": gym["wall_s"], "device": gym["device"]}},
-         "wall_s": time.perf_counter() - t0, "device": outputs.device_name(), "commit": outputs.git_commit(),
-         "versions": outputs.versions()}
+         "wall_s": time.perf_counter() - t0, "device": metadata.device_name(), "commit": metadata.git_commit(),
+         "versions": metadata.versions()}
   outputs.write_json(args.out + ".json", doc)
-  outputs.write_atomic(args.out + ".md", table)
+  metadata.write_atomic(args.out + ".md", table)
   print(table, flush=True)
   return 0
 

@@ -183,7 +183,7 @@ def main(argv: Sequence[str] | None = None) -> int:
   if args.seeds < 1 or args.window < 1 or args.samples <= 0:
     parser.error("--seeds and --window must be >= 1 and --samples > 0")
   from experiments import paper
-  from focops_jax import envs as env_registry, interrupt, outputs
+  from focops_jax import envs as env_registry, interrupt, metadata, outputs
 
   for env in args.envs:
     if not env_registry.is_known(env):
@@ -226,8 +226,8 @@ def main(argv: Sequence[str] | None = None) -> int:
   table = markdown(results, thresholds, physics)
   outputs.write_json(os.path.join(args.out, "nu_feedback.json"), {
       "physics": physics, "window": args.window, "thresholds": thresholds, "results": results,
-      "commit": outputs.git_commit(), "device": outputs.device_name()})
-  outputs.write_atomic(os.path.join(args.out, "nu_feedback.md"), table)
+      "commit": metadata.git_commit(), "device": metadata.device_name()})
+  metadata.write_atomic(os.path.join(args.out, "nu_feedback.md"), table)
   plot(os.path.join(args.out, "nu_feedback.png"), {e: f for e, f in folders.items() if f}, thresholds, args.window)
   print(table, flush=True)
   return 0

@@ -34,7 +34,7 @@ import numpy as np
 
 from envs_mjx.physics import PHYSICS
 from experiments import paper_values
-from focops_jax import compile_cache, interrupt, outputs
+from focops_jax import compile_cache, interrupt, metadata, outputs
 from focops_jax.plotting import save_figure
 from focops_jax.stats import bootstrap_mean_ci
 
@@ -223,7 +223,7 @@ def build_thresholds(root: str, envs: Sequence[str], write_registry: bool = Fals
   for env, row in table.items():
     lines.append(f"| {env} | {row['ppo_cost']:.2f} | {row['25%']:.2f} | {row['50%']:.2f} | {row['75%']:.2f} | "
                  f"{row['paper_threshold']} |")
-  outputs.write_atomic(os.path.join(root, "thresholds.md"), "\n".join(lines) + "\n")
+  metadata.write_atomic(os.path.join(root, "thresholds.md"), "\n".join(lines) + "\n")
   if write_registry:  # what `--cost-threshold calibrated` reads
     outputs.write_json(THRESHOLDS_FILE, doc)
   return doc
@@ -318,7 +318,7 @@ def _write_curves(root: str, name: str, envs: Sequence[str], series: dict) -> No
   axes[0, -1].legend(fontsize=7)
   fig.tight_layout()
   save_figure(fig, os.path.join(root, f"{name}.png"), dpi=120)
-  outputs.write_atomic(os.path.join(root, f"{name}.csv"), buffer.getvalue())
+  metadata.write_atomic(os.path.join(root, f"{name}.csv"), buffer.getvalue())
 
 
 def build_table4(root: str, envs: Sequence[str], episodes: int = 10, seeds: Sequence[int] = UNSEEN_SEEDS,
@@ -352,7 +352,7 @@ def build_table4(root: str, envs: Sequence[str], episodes: int = 10, seeds: Sequ
       bounds = [r["threshold"] for r in by_algo.values() if r.get("threshold") is not None]
       head = (f"{env} ({bounds[0]:.2f})" if bounds else env) if quantity == "reward" else ""
       lines.append(f"| {head} | {quantity} | " + " | ".join(ours + theirs) + " |")
-  outputs.write_atomic(os.path.join(root, "table4.md"), "\n".join(lines) + "\n\n(\"no feasible seed\" in a cell: the algorithm ended "
+  metadata.write_atomic(os.path.join(root, "table4.md"), "\n".join(lines) + "\n\n(\"no feasible seed\" in a cell: the algorithm ended "
               "above the bound on every seed" + ("; \"not run\": no finished sweep of it in this root" if
                                                 any(row.get("not_run") for row in rows) else "") + ")\n")
 
@@ -493,7 +493,7 @@ def build_sensitivity(root: str, table: str, envs: Sequence[str], values: Sequen
       for i in (0, 1):
         cells.append(f"{row[c][i]:.2f}" + (f" ({theirs[i]:.2f})" if theirs else ""))
     lines.append(f"| {value:g} | " + " | ".join(cells) + " |")
-  outputs.write_atomic(os.path.join(root, f"{table}.md"), "\n".join(lines) + "\n")
+  metadata.write_atomic(os.path.join(root, f"{table}.md"), "\n".join(lines) + "\n")
 
 
 # ---- files ----

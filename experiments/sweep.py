@@ -35,7 +35,7 @@ import jax
 import numpy as np
 
 from experiments import grid
-from focops_jax import checkpoint, interrupt, outputs
+from focops_jax import checkpoint, interrupt, metadata, outputs
 from focops_jax.config import TRACED_FIELDS, TrainConfig
 from focops_jax.stats import last_episodes_mean  # noqa: F401  (also imported from here)
 from focops_jax.train import make_train, nonfinite_quantities
@@ -212,7 +212,7 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
   padded, num_real = grid.pad_to_multiple(points, runs_per_group)
   groups = grid.chunks(padded, runs_per_group)
   log(f"sweep {config.algo} on {config.env}: {num_real} runs ({len(groups)} group(s) of {runs_per_group}) x "
-      f"{num_iterations} iterations x {config.batch_size} samples; device {outputs.device_name()}"
+      f"{num_iterations} iterations x {config.batch_size} samples; device {metadata.device_name()}"
       + (f" x {group_devices}" if group_devices > 1 else ""))
   cost_key = "episode_discounted_cost" if trainer.env.threshold_is_discounted else "episode_cost"
 
@@ -404,7 +404,7 @@ def write_tidy_csv(path: str, config: TrainConfig, points, hparams,
       for it in range(num_iterations):
         writer.writerow(head + [it + 1] + [_fmt(block[name][index, it]) for name in metric_names])
       run += 1
-  outputs.write_atomic(path, buffer.getvalue())
+  metadata.write_atomic(path, buffer.getvalue())
 
 
 def write_summary(path: str, config: TrainConfig, result: SweepResult, threshold_is_discounted: bool) -> None:
@@ -422,7 +422,7 @@ def write_summary(path: str, config: TrainConfig, result: SweepResult, threshold
         _fmt(last_episodes_mean(m["episode_return"][run], episodes)),
         _fmt(last_episodes_mean(m[cost_key][run], episodes)),
         _fmt(m["nu"][run, -1]), int(m["samples"][run, -1]), status.get(run, "ok")])
-  outputs.write_atomic(path, buffer.getvalue())
+  metadata.write_atomic(path, buffer.getvalue())
 
 
 def _spread(values: Sequence[float]) -> str:

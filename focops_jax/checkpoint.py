@@ -32,6 +32,8 @@ from typing import Any, Mapping
 import jax
 import numpy as np
 
+from focops_jax.metadata import versions
+
 # Bump when what a checkpoint holds or how it is laid out changes; older checkpoints are then refused.
 FORMAT_VERSION = 1
 ITEMS = ("state", "history", "meta")  # orbax reserves the item name "metrics"
@@ -208,8 +210,6 @@ class Checkpointer:
     layout = state_layout(state)
     for entry, impl in zip(layout, impls):
       entry["key_impl"] = impl
-    from benchmarks.results_io import versions
-
     doc = {"format_version": FORMAT_VERSION, **jsonable(dict(meta)), "step": int(step), "state_layout": layout,
            "versions": versions(), "backend": jax.default_backend(), "saved_at": time.time()}
     history = jax.tree.map(lambda x: np.asarray(jax.device_get(x)), dict(history))

@@ -140,7 +140,7 @@ def _last_100_mean(metrics: dict[str, Any], key: str) -> float:
 def train(args: TrainArgs) -> int:
   import jax
 
-  from focops_jax import checkpoint, logging_sinks, outputs, plotting, provenance
+  from focops_jax import checkpoint, logging_sinks, metadata, outputs, plotting, provenance
   from focops_jax.train import make_train, nonfinite_quantities
 
   plan = train_plan(args)
@@ -173,7 +173,7 @@ def train(args: TrainArgs) -> int:
   wanted = min(args.progress_every, args.checkpoint_every) if args.checkpoint_every else args.progress_every
   chunk = checkpoint.chunk_size(total, wanted, done)
   print(f"{config.algo} on {config.env}: {total} iterations x {config.batch_size} samples "
-        f"({config.num_envs} envs x {config.unroll_length} steps), device {outputs.device_name()}, "
+        f"({config.num_envs} envs x {config.unroll_length} steps), device {metadata.device_name()}, "
         f"b = {threshold:g} -> {run_dir}; return and cost: means of the last 100 finished episodes", flush=True)
   last_t, last_samples, last_saved = None, done * config.batch_size, done
   sinks = logging_sinks.open_sinks(run_dir, logging_sinks.options_from(args), dataclasses.asdict(config),
@@ -234,7 +234,7 @@ def train(args: TrainArgs) -> int:
       "wall_s": wall, "wall_s_all_segments": checkpoint.elapsed_s(earlier_s, wall),
       "samples": int(all_metrics["samples"][-1]),
       "final_return": ret, "final_cost": cost, "final_statistic": "mean of the last 100 finished episodes",
-      "cost_threshold": threshold, "device": outputs.device_name(),
+      "cost_threshold": threshold, "device": metadata.device_name(),
       "resumed_from_iteration": None if plan.resume_meta is None else int(plan.resume_meta["iteration"])})
   if checkpoints is not None:
     checkpoints.close()
@@ -271,7 +271,7 @@ def _report_nonfinite(run_dir: str, checkpoints: Any, all_metrics: dict[str, Any
 def _warn_if_versions_differ(meta: dict[str, Any]) -> None:
   import jax
 
-  from benchmarks.results_io import versions
+  from focops_jax.metadata import versions
 
   now = {"backend": jax.default_backend(), **versions()}
   then = {"backend": meta.get("backend"), **meta.get("versions", {})}

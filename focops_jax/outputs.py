@@ -14,7 +14,7 @@ from typing import Any, Mapping
 import jax
 import numpy as np
 
-from benchmarks.results_io import device_name, git_commit, versions, write_atomic  # noqa: F401 (re-exported)
+from focops_jax.metadata import device_name, git_commit, versions, write_atomic
 
 
 def _jsonable(value: Any) -> Any:

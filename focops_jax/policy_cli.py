@@ -172,7 +172,7 @@ def _overlay(trace: dict[str, Any], threshold: float, discounted: bool, gamma: f
 
 
 def evaluate_command(args: EvalArgs) -> int:
-  from focops_jax import evaluate, export, gym_backend, outputs
+  from focops_jax import evaluate, export, gym_backend, metadata, outputs
 
   plan = eval_plan(args)
   saved, trainer, config = plan.saved, plan.trainer, plan.saved.config
@@ -228,8 +228,8 @@ def evaluate_command(args: EvalArgs) -> int:
       "checkpoint_iteration": saved.step, "threshold": plan.threshold, "threshold_is_discounted": discounted,
       "cost_discount": runner.cost_discount, "episode_length": runner.episode_length, "seeds": list(plan.seeds),
       "episodes_per_seed": args.episodes, "num_bootstrap": args.num_bootstrap, "interval": "normal 95% bootstrap",
-      **doc, "results": results, "timings": timings, "device": outputs.device_name(),
-      "versions": outputs.versions(), "commit": outputs.git_commit()})
+      **doc, "results": results, "timings": timings, "device": metadata.device_name(),
+      "versions": metadata.versions(), "commit": metadata.git_commit()})
   print(results_table(results), flush=True)
   extras = "".join(f", {doc[k] if k == 'cost_plot' else doc[k]['path']}" for k in ("video", "cost_plot") if k in doc)
   print(f"done in {time.perf_counter() - t0:.1f} s: {plan.out}{extras}", flush=True)

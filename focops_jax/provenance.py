@@ -22,8 +22,8 @@ from typing import Any
 
 import jax
 
-from benchmarks.results_io import device_name, git_commit, versions
 from focops_jax import outputs, presets
+from focops_jax.metadata import device_name, git_commit, versions, write_atomic
 from focops_jax.config import TrainConfig
 
 PROVENANCE_FILE = "provenance.json"
@@ -95,7 +95,7 @@ def record_run(run_dir: str, config: TrainConfig, command: str, args: Any,
     except (OSError, ValueError, AttributeError):
       attempts = []  # unreadable: this attempt starts the record again
   doc = {"config": _jsonable(dataclasses.asdict(config)), "attempts": attempts + [_jsonable(attempt)]}
-  outputs.write_atomic(os.path.join(run_dir, CONFIG_TOML), presets.dump_toml(config, attempt["preset"]))
+  write_atomic(os.path.join(run_dir, CONFIG_TOML), presets.dump_toml(config, attempt["preset"]))
   outputs.write_json(path, doc)
   return doc
 
