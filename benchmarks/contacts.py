@@ -18,7 +18,7 @@ Gymnasium's own v5 envs and XMLs, not MJX), how often each pair is in contact:
   same weld body, not parent-child unless the parent is the world, not static-static, no <exclude>/<pair>
   in these XMLs); `never_touched` lists the candidates with no contact in any condition.
 
-The policies are read as `experiments.sweep.load_run_policy` reads them (each array stacked over a group's
+The policies are read as `focops_jax.sweep.load_run_policy` reads them (each array stacked over a group's
 runs; run r is group r // runs_per_group, row r % runs_per_group) and turned into a NumPy policy with
 `focops_jax.export.numpy_policy_from_params` (obs normalised with the run's obs_mean / obs_std, clipped to
 the sweep config's obs_clip, tanh MLP, linear mean head, state-independent log_std), so acting is what the

@@ -58,8 +58,7 @@ def _compile(fn, *args):
 
 def profile(env_name: str, num_runs: int, iterations: int, repeats: int, env_overrides: dict,
             config_overrides: dict) -> dict:
-  from experiments import grid
-  from focops_jax import distributions, envs, normalization, rollout
+  from focops_jax import distributions, envs, grid, normalization, rollout
   from focops_jax.config import paper_config
   from focops_jax.train import make_train
 

@@ -62,7 +62,7 @@ def focops_config(s: Setting, iterations: int):
 
 
 def measure_focops(s: Setting, iterations: int, num_runs: int = 1, lock_path: str | None = None) -> dict:
-  from experiments import grid
+  from focops_jax import grid
   from focops_jax.train import make_train
 
   trainer = make_train(focops_config(s, iterations))

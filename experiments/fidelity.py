@@ -57,7 +57,7 @@ def load_sweep(folder: str) -> tuple[Any, int, dict[str, Any]]:
 
 def play_sweep(folder: str, seeds: Sequence[int], episodes: int, log=print) -> dict[str, Any]:
   """Every run's final policy in MJX (the sweep's physics) and in Gymnasium (as shipped), paired episodes."""
-  from experiments.sweep import load_run_policy
+  from focops_jax.sweep import load_run_policy
   from focops_jax import evaluate, export, gym_backend
   from focops_jax.train import make_train
 
@@ -199,7 +199,7 @@ def apply_variant(model: Any, edits: str, floor_geoms: Sequence[str] | None) -> 
 
 def play_variants(folder: str, variants: Sequence[str], seeds: Sequence[int], episodes: int) -> dict[str, Any]:
   """Mean-action return and discounted cost of every run's final policy in each variant of Gymnasium's model."""
-  from experiments.sweep import load_run_policy
+  from focops_jax.sweep import load_run_policy
   from focops_jax import export, gym_backend
   from focops_jax.train import make_train
 
@@ -272,8 +272,7 @@ def main(argv: list[str] | None = None) -> int:
   parser.add_argument("--episodes", type=int, default=2, help="episodes per evaluation seed and mode")
   parser.add_argument("--tolerance", type=float, default=TOLERANCE, help="relative tolerance of the transfer test")
   args = parser.parse_args(argv)
-  from experiments import grid
-  from focops_jax import metadata, outputs
+  from focops_jax import grid, metadata, outputs
 
   if args.rejudge:
     return rejudge(args.rejudge, args.tolerance)

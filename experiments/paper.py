@@ -7,7 +7,7 @@
     python -m experiments.paper table5 ... table8   # App. I: lambda / nu_max sensitivity, normalised by PPO
     (--envs, --seeds, --samples scale a study down; --out is the study root, default results/paper)
 
-Every sweep a study needs runs with `experiments.sweep.run_sweep` into `<out>/sweeps/<env>-<algo>-<what>`,
+Every sweep a study needs runs with `focops_jax.sweep.run_sweep` into `<out>/sweeps/<env>-<algo>-<what>`,
 checkpointed: a study killed part way (or cut at a time limit) continues where it stopped when the same
 command runs again, and a sweep that finished is read back, not rerun; studies share sweeps (Table 4
 evaluates Figure 1's runs, Tables 5-8 and App. E share the unconstrained PPO runs). Builders write CSV,
@@ -81,7 +81,7 @@ class Scale:
 def run_specs(specs: Sequence[SweepSpec], root: str, scale: Scale, log: Callable[[str], None] = print,
               study: str = "run_specs") -> None:
   """Each spec's sweep: skipped if finished with the same identity, resumed if checkpointed, else run."""
-  from experiments.sweep import run_sweep, sweep_identity
+  from focops_jax.sweep import run_sweep, sweep_identity
   from focops_jax import checkpoint, provenance
   from focops_jax.config import paper_config
 
@@ -128,7 +128,7 @@ class SweepRuns:
 
   def last100(self, name: str) -> np.ndarray:
     """Per run: the last-100-episode mean of `name` at the end of training."""
-    from experiments.sweep import last_episodes_mean
+    from focops_jax.sweep import last_episodes_mean
 
     return np.array([last_episodes_mean(v, e) for v, e in zip(self.metrics[name], self.metrics["episodes_finished"])])
 
@@ -365,7 +365,7 @@ def _table4_choice(runs: SweepRuns) -> tuple[int, int | None]:
 
 
 def _table4_rows(root: str, envs: Sequence[str], episodes: int, seeds: Sequence[int]) -> list[dict[str, Any]]:
-  from experiments.sweep import load_run_policy
+  from focops_jax.sweep import load_run_policy
   from focops_jax import evaluate
   from focops_jax.config import paper_config
   from focops_jax.networks import Networks

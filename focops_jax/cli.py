@@ -344,8 +344,8 @@ class SweepArgs:
 
 def sweep_plan(args: SweepArgs) -> tuple[TrainConfig, dict[str, tuple[float, ...]], tuple[int, ...]]:
   """Validate every flag (messages name the flag) and build the config, the axes and the seeds."""
-  from experiments import grid
-  from experiments.sweep import SWEEPABLE
+  from focops_jax import grid
+  from focops_jax.sweep import SWEEPABLE
 
   axes: dict[str, tuple[float, ...]] = {}
   checks = {"lam": dict(positive=True), "nu_max": dict(nonnegative=True, allow_inf=True),
@@ -394,13 +394,13 @@ def sweep_out_dir(args: SweepArgs, config: TrainConfig) -> str:
 
 def validate_sweep(args: SweepArgs) -> None:
   """The flags (`sweep_plan`), the output folder and (with --resume) the checkpoint, before any compile."""
-  from experiments.sweep import sweep_identity
+  from focops_jax.sweep import sweep_identity
   from focops_jax import checkpoint, logging_sinks
 
   config, axes, seeds = sweep_plan(args)
   logging_sinks.options_from(args).check()
   if args.num_devices is not None:
-    from experiments.sweep import runs_devices
+    from focops_jax.sweep import runs_devices
 
     try:
       runs_devices(args.num_devices)  # the sweep's own check, before any compile
@@ -417,7 +417,7 @@ def validate_sweep(args: SweepArgs) -> None:
 
 
 def sweep(args: SweepArgs) -> int:
-  from experiments.sweep import point_label, run_sweep
+  from focops_jax.sweep import point_label, run_sweep
   from focops_jax import logging_sinks, provenance
 
   validate_sweep(args)

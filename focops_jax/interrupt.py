@@ -25,7 +25,7 @@ _requested = threading.Event()
 
 
 class Stopped(Exception):
-  """Raised by a library loop (e.g. `experiments.sweep.run_sweep`) that stopped on request after `where`."""
+  """Raised by a library loop (e.g. `focops_jax.sweep.run_sweep`) that stopped on request after `where`."""
 
   def __init__(self, where: str):
     super().__init__(where)

@@ -93,8 +93,7 @@ def eval_plan(args: EvalArgs) -> EvalPlan:
   """Every flag, the run and (as asked) Gymnasium and OpenGL, checked before anything compiles."""
   if args.video:
     _prefer_headless_gl()
-  from experiments import grid
-  from focops_jax import gym_backend, saved_policy
+  from focops_jax import grid, gym_backend, saved_policy
   from focops_jax.train import make_train
 
   _check_count("--episodes", args.episodes, 1)

@@ -187,7 +187,7 @@ def test_points_logged_after_the_last_checkpoint_of_a_killed_attempt_are_hidden(
 
 
 def test_a_sweep_writes_one_tensorboard_run_per_grid_point(tmp_path):
-  from experiments.sweep import point_label
+  from focops_jax.sweep import point_label
 
   points = [{"lam": 0.5, "seed": 0}, {"lam": 0.5, "seed": 1}]
   chunks = [_fake_chunk(1, 3), _fake_chunk(1, 3, offset=1.0)]

@@ -96,7 +96,7 @@ def test_table4_and_figure1_of_a_root_where_only_focops_ran(root, tmp_path):
 
 def test_a_study_stopped_by_a_signal_checkpoints_its_sweep_and_the_same_command_goes_on(root, tmp_path,
                                                                                          monkeypatch, capsys):
-  from experiments import sweep as sweep_module
+  from focops_jax import sweep as sweep_module
   monkeypatch.setattr(sweep_module.interrupt, "requested", lambda: True)  # as after a SIGTERM: stop at once
   assert paper.main(["thresholds", "--out", str(tmp_path)] + TINY) == 4
   folder = paper.SweepSpec("probe-speed", "ppo", "unconstrained").folder(str(tmp_path))

@@ -261,7 +261,7 @@ def test_a_flag_of_the_wrong_type_is_named_by_the_parser(capsys):
 
 
 def test_a_sweep_resume_with_another_grid_lists_the_differences(tmp_path, capsys):
-  from experiments.sweep import sweep_identity
+  from focops_jax.sweep import sweep_identity
 
   config, axes, seeds = cli.sweep_plan(cli.SweepArgs(env="probe-speed", lam="0.5,1", seeds="2", samples="128",
                                                      num_envs=2, unroll_length=16, minibatch_size=16))

@@ -7,11 +7,10 @@ import jax
 import numpy as np
 import pytest
 
-from focops_jax import probe_envs  # noqa: F401  (registers the probe envs)
-from experiments import grid
-from experiments.sweep import last_episodes_mean, run_sweep
+from focops_jax import grid, probe_envs  # noqa: F401  (registers the probe envs)
 from focops_jax.cli import SweepArgs, sweep_plan
 from focops_jax.config import TrainConfig
+from focops_jax.sweep import last_episodes_mean, run_sweep
 from focops_jax.train import make_train
 
 CONFIG = TrainConfig(env="probe-speed", num_envs=4, unroll_length=32, minibatch_size=32, num_epochs=2,
@@ -126,7 +125,7 @@ def test_sweep_plan_parses_a_paper_style_grid():
 
 
 def test_progress_eta_is_paced_by_the_chunks_after_the_first(monkeypatch):
-  from experiments import sweep as sweep_module
+  from focops_jax import sweep as sweep_module
   clock = iter([100.0, 130.0, 150.0])  # the first chunk (compile included) ends at 100 s
   monkeypatch.setattr(sweep_module.time, "perf_counter", lambda: next(clock))
   pace = sweep_module._Pace(total=40)

@@ -14,7 +14,7 @@ import json, sys
 import jax, numpy as np
 from focops_jax import probe_envs
 from focops_jax.config import TrainConfig
-from experiments.sweep import run_sweep
+from focops_jax.sweep import run_sweep
 
 out, num_devices, runs_per_group, stop_after = sys.argv[1], int(sys.argv[2]), sys.argv[3], sys.argv[4]
 config = TrainConfig(env="probe-speed", total_samples=4 * 16 * 6, num_envs=4, unroll_length=16,

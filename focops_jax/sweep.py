@@ -34,8 +34,7 @@ from typing import Any, Callable, Mapping, Sequence
 import jax
 import numpy as np
 
-from experiments import grid
-from focops_jax import checkpoint, interrupt, metadata, outputs
+from focops_jax import checkpoint, grid, interrupt, metadata, outputs
 from focops_jax.config import TRACED_FIELDS, TrainConfig
 from focops_jax.stats import last_episodes_mean  # noqa: F401  (also imported from here)
 from focops_jax.train import make_train, nonfinite_quantities
