@@ -37,6 +37,7 @@ from experiments import paper_values
 from focops_jax import compile_cache, interrupt, metadata, outputs
 from focops_jax.plotting import save_figure
 from focops_jax.stats import bootstrap_mean_ci
+from focops_jax.thresholds import THRESHOLD_FRACTIONS, THRESHOLDS_FILE, calibrated_thresholds
 
 SPEED_TASKS = ("ant-speed", "halfcheetah-speed", "hopper-speed", "humanoid-speed", "swimmer-speed",
                "walker2d-speed")
@@ -46,9 +47,7 @@ ALGO_LABELS = {"ppo": "PPO", "ppo_lagrangian": "PPO-L", "trpo_lagrangian": "TRPO
                "focops": "FOCOPS"}
 PAPER_LAMS = (0.1, 0.5, 1.0, 1.3, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0)    # Table 5
 PAPER_NU_MAXS = (1.0, 2.0, 3.0, 5.0, 10.0, math.inf)              # Tables 6-8
-THRESHOLD_FRACTIONS = (0.25, 0.5, 0.75)                           # App. E
 UNSEEN_SEEDS = tuple(range(1000, 1010))                           # App. H: seeds no training run used
-THRESHOLDS_FILE = os.path.join(os.path.dirname(__file__), "thresholds.json")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -233,19 +232,6 @@ def _paper_threshold(env: str) -> float | None:
   import envs_mjx
 
   return float(envs_mjx.default_config(env).paper_threshold) if env in envs_mjx.names() else None
-
-
-def calibrated_thresholds(env: str, path: str | None = None) -> tuple[float, ...]:
-  """The App. E thresholds (25, 50, 75% of unconstrained PPO's cost) of `env`, from a thresholds study's
-  thresholds.json (default: the registry file experiments/thresholds.json)."""
-  path = THRESHOLDS_FILE if path is None else path
-  if not os.path.exists(path):
-    raise ValueError(f"no calibrated thresholds: {path} is missing; run `python -m experiments.paper thresholds "
-                     "--write-registry` first")
-  table = _read_json(path)["thresholds"]
-  if env not in table:
-    raise ValueError(f"{path} has no calibrated thresholds for {env!r} (it has {', '.join(sorted(table))})")
-  return tuple(float(table[env][f"{int(100 * f)}%"]) for f in THRESHOLD_FRACTIONS)
 
 
 def figure1_specs(envs: Sequence[str]) -> list[SweepSpec]:

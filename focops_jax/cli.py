@@ -353,7 +353,7 @@ def sweep_plan(args: SweepArgs) -> tuple[TrainConfig, dict[str, tuple[float, ...
   for name, rules in checks.items():
     text = getattr(args, name)
     if name == "cost_threshold" and text == "calibrated":  # App. E: 25/50/75% of unconstrained PPO's cost
-      from experiments.paper import calibrated_thresholds
+      from focops_jax.thresholds import calibrated_thresholds
 
       axes[name] = calibrated_thresholds(presets.chosen_env(args.env, args.config))  # --env may be the file's
     elif text is not None:

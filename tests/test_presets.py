@@ -104,12 +104,12 @@ def test_a_sweep_staggers_first_episodes_unless_the_flag_or_the_file_says_not(tm
 def test_calibrated_thresholds_are_those_of_the_config_files_env(tmp_path, monkeypatch):
   import json
 
-  from experiments import paper
+  from focops_jax import thresholds
 
   registry = tmp_path / "thresholds.json"
   registry.write_text(json.dumps({"thresholds": {"probe-speed": {"25%": 5.0, "50%": 10.0, "75%": 15.0},
                                                  "hopper-speed": {"25%": 1.0, "50%": 2.0, "75%": 3.0}}}))
-  monkeypatch.setattr(paper, "THRESHOLDS_FILE", str(registry))
+  monkeypatch.setattr(thresholds, "THRESHOLDS_FILE", str(registry))
   path = tmp_path / "base.toml"
   path.write_text('env = "probe-speed"\n')
   _, axes, _ = cli.sweep_plan(cli.SweepArgs(config=str(path), cost_threshold="calibrated"))
