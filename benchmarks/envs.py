@@ -16,8 +16,6 @@ benchmarks/results/<device-slug>.json with kind "env_only" and their `physics` a
 from __future__ import annotations
 
 import argparse
-import contextlib
-import fcntl
 import os
 import sys
 import time
@@ -27,22 +25,8 @@ import jax.numpy as jnp
 
 import envs_mjx
 from benchmarks import results_io
+from benchmarks.common import exclusive, parse_overrides
 from focops_jax import metadata
-
-
-@contextlib.contextmanager
-def exclusive(lock_path: str | None):
-  """Hold an exclusive file lock (if a path is given): several benchmark processes can then compile in
-  parallel on the host while their timed sections never share the accelerator."""
-  if lock_path is None:
-    yield
-    return
-  with open(lock_path, "w") as handle:
-    fcntl.flock(handle, fcntl.LOCK_EX)
-    try:
-      yield
-    finally:
-      fcntl.flock(handle, fcntl.LOCK_UN)
 
 
 ANCHORS = {"brax-ant": "ant", "brax-hopper": "hopper"}  # brax.envs names of the anchor robots
@@ -189,8 +173,7 @@ def main(argv=None) -> int:
   bad = sorted(set(args.physics) - set(PHYSICS))
   if bad:
     parser.error(f"--physics: unknown profile(s) {bad}; profiles: {', '.join(PHYSICS)}")
-  from benchmarks.profile_iteration import _parse_overrides
-  overrides = _parse_overrides(args.override)
+  overrides = parse_overrides(args.override)
   on_cpu = jax.devices()[0].platform == "cpu"
   names = list(envs_mjx.names()) if args.envs is None else args.envs
   widths = args.widths or ([1, 8, 64] if on_cpu else [1, 64, 1024, 4096, 16384])

@@ -25,15 +25,14 @@ import jax
 import jax.numpy as jnp
 
 from benchmarks import results_io
+from benchmarks.common import exclusive, parse_overrides
 from focops_jax import metadata
 
 
-LOCK: str | None = None  # see benchmarks/envs.py: parallel processes compile together, time one at a time
+LOCK: str | None = None  # see common.exclusive: parallel processes compile together, time one at a time
 
 
 def _best_time(compiled, args, repeats: int) -> float:
-  from benchmarks.envs import exclusive
-
   with exclusive(LOCK):
     return _timed(compiled, args, repeats)
 
@@ -111,20 +110,6 @@ def profile(env_name: str, num_runs: int, iterations: int, repeats: int, env_ove
               xla_flags=os.environ.get("XLA_FLAGS", ""))
 
 
-def _parse_overrides(items: list[str]) -> dict:
-  out = {}
-  for item in items:
-    key, _, value = item.partition("=")
-    for cast in (int, float):
-      try:
-        value = cast(value)
-        break
-      except ValueError:
-        pass
-    out[key] = value
-  return out
-
-
 def main(argv=None) -> int:
   results_io.without_persistent_cache()  # compile_s is always a real compile
   parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -143,11 +128,10 @@ def main(argv=None) -> int:
   out = args.out or os.path.join(results_io.RESULTS_DIR, f"profile-{results_io.device_slug()}.json")
   print(f"device: {metadata.device_name()} -> {out}", flush=True)
   for runs in args.runs:
-    row = profile(args.env, runs, args.iterations, args.repeats, _parse_overrides(args.env_override),
-                  _parse_overrides(args.config_override))
+    row = profile(args.env, runs, args.iterations, args.repeats, parse_overrides(args.env_override),
+                  parse_overrides(args.config_override))
     row["tag"] = args.tag
     row["kind"] = f"profile:{args.tag}:{','.join(args.env_override)}:{','.join(args.config_override)}"
-    from benchmarks.envs import exclusive
     with exclusive(args.lock):
       results_io.merge_rows(out, [row])
     phases = "  ".join(f"{k[:-3]} {row[k]:.1f}" for k in row if k.endswith("_ms"))

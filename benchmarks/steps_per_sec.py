@@ -29,6 +29,7 @@ import envs_mjx
 from envs_mjx.physics import PHYSICS
 from benchmarks import envs as env_bench
 from benchmarks import results_io
+from benchmarks.common import exclusive
 from focops_jax import metadata
 
 
@@ -75,7 +76,7 @@ def measure_focops(s: Setting, iterations: int, num_runs: int = 1, lock_path: st
   t0 = time.perf_counter()
   program = run.lower(state, hp).compile()
   compile_s = time.perf_counter() - t0
-  with env_bench.exclusive(lock_path):
+  with exclusive(lock_path):
     state, metrics = program(state, hp)  # warm-up
     jax.block_until_ready(metrics)
     t0 = time.perf_counter()
@@ -100,7 +101,7 @@ def measure_brax_ppo(s: Setting, iterations: int, lock_path: str | None = None) 
     if "training/sps" in metrics:
       sps.append(float(metrics["training/sps"]))
       if len(sps) == 2:  # both compiles are done: the steady epochs run holding the lock
-        lock.enter_context(env_bench.exclusive(lock_path))
+        lock.enter_context(exclusive(lock_path))
 
   t0 = time.perf_counter()
   with contextlib.ExitStack() as lock:  # entered by `progress` once the compiles are done
@@ -176,7 +177,7 @@ def main(argv=None) -> int:
   def record(row: dict) -> None:
     if tag:
       row["tag"] = results_io.join_tags(row.get("tag"), tag)
-    with env_bench.exclusive(args.lock):  # after each row (a killed run keeps what it measured); shared file
+    with exclusive(args.lock):  # after each row (a killed run keeps what it measured); shared file
       results_io.merge_rows(out, [row])
     print(f"{row['kind']:<9} {row['env']:<14} envs {row['num_envs']:>6} runs {row['num_runs']:>4} "
           f"unroll {row['unroll_length']:>4}: {row['steps_per_sec']:>12,.0f} steps/s  compile {row['compile_s']:.1f} s",
