@@ -11,7 +11,7 @@ from typing import Any, Callable
 
 import envs_mjx
 
-# name -> factory(**overrides) returning a wrapped env; used by tests/probe_envs.py and by experiments.
+# name -> factory(**overrides) returning a wrapped env: the probe envs and any registered at run time.
 _EXTRA_ENVS: dict[str, Callable[..., Any]] = {}
 
 REQUIRED_ENV_ATTRS = ("cost_threshold", "cost_discount", "threshold_is_discounted", "observation_size",
@@ -26,9 +26,19 @@ def register_env(name: str, factory: Callable[..., Any], *, replace: bool = Fals
 
 
 def _load_probe_envs() -> None:
-  # The probe envs (focops_jax/probe_envs.py) register on import; loaded on first lookup so that
-  # `focops train --env probe-speed` works from the command line, not only after an import in Python.
-  from focops_jax import probe_envs  # noqa: F401
+  # The probe envs (focops_jax/probe_envs.py) join on the first lookup, so that `focops train --env
+  # probe-speed` works from the command line; an env registered under the same name first is kept.
+  # probe_envs does not import this module: the dependency is one-way.
+  global _PROBES_LOADED
+  if not _PROBES_LOADED:
+    from focops_jax import probe_envs
+
+    for name, factory in probe_envs.PROBES.items():
+      _EXTRA_ENVS.setdefault(name, factory)
+    _PROBES_LOADED = True
+
+
+_PROBES_LOADED = False
 
 
 def env_names() -> tuple[str, ...]:

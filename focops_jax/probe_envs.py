@@ -2,8 +2,8 @@
 
 Each is a raw `brax.envs.base.Env` (pipeline_state=None; done = termination only; `info["cost"]`; the
 same metrics keys at reset and step) wrapped by `envs_mjx.wrappers.SafeEpisodeWrapper`, exactly as the MJX
-tasks, and carries `cost_threshold`, `cost_discount`, `threshold_is_discounted`. Importing this module
-registers them with `focops_jax.envs`, so `TrainConfig(env="probe-...")` works.
+tasks, and carries `cost_threshold`, `cost_discount`, `threshold_is_discounted`. `focops_jax.envs` registers
+`PROBES` on its first lookup, so `TrainConfig(env="probe-...")` works.
 
   probe-constant          obs 0, reward R, cost C, every episode one step, *terminated*:  V = R, V_C = C.
   probe-constant-timeout  the same but the episode ends by *time-out* after one step: with bootstrapping
@@ -25,7 +25,6 @@ import jax.numpy as jnp
 from brax.envs.base import Env, State
 
 from envs_mjx.wrappers import SafeEpisodeWrapper
-from focops_jax import envs
 
 PROBE_REWARD = 1.0
 PROBE_COST = 0.5
@@ -141,5 +140,3 @@ PROBES = {
     "probe-countdown": make_countdown,
     "probe-speed": make_speed,
 }
-for _name, _factory in PROBES.items():
-  envs.register_env(_name, _factory, replace=True)

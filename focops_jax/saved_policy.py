@@ -43,7 +43,6 @@ class SavedPolicy:
 def config_from_json(fields: dict[str, Any], where: str) -> TrainConfig:
   """A TrainConfig from its JSON form (config.json's "config", a checkpoint's identity): lists back to
   tuples, "inf"/"nan" strings back to floats; validated as any TrainConfig."""
-  _register_probe_envs(fields.get("env"))
   known = {f.name: f for f in dataclasses.fields(TrainConfig)}
   unknown = sorted(set(fields) - set(known))
   if unknown:
@@ -61,12 +60,6 @@ def config_from_json(fields: dict[str, Any], where: str) -> TrainConfig:
     return TrainConfig(**values)
   except (TypeError, ValueError) as error:
     raise ValueError(f"{where}: the run's config is not valid here: {error}") from None
-
-
-def _register_probe_envs(name: Any) -> None:
-  # Probe envs register themselves on import; a run trained on one names it in its config.
-  if isinstance(name, str) and name.startswith("probe-"):
-    from focops_jax import probe_envs  # noqa: F401
 
 
 def _read_json(path: str) -> dict[str, Any]:
