@@ -9,22 +9,11 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
-from typing import Callable, Iterable
+from typing import Iterable
 
 from envs_mjx.base import SafeMjxEnv, TaskConfig
+from envs_mjx.registry import TASKS as _REGISTRY, register
 from envs_mjx.wrappers import EPISODE_STAT_KEYS, SafeEpisodeWrapper
-
-_REGISTRY: dict[str, type[SafeMjxEnv]] = {}
-
-
-def register(name: str) -> Callable[[type[SafeMjxEnv]], type[SafeMjxEnv]]:
-  def add(env_class: type[SafeMjxEnv]) -> type[SafeMjxEnv]:
-    if name in _REGISTRY:
-      raise ValueError(f"task {name!r} is registered twice")
-    _REGISTRY[name] = env_class
-    return env_class
-
-  return add
 
 
 def names() -> tuple[str, ...]:

@@ -1,5 +1,5 @@
 """One module per robot; importing this package registers every task."""
-# Each module below calls `envs_mjx.register(...)` at import.
+# Each module below calls `envs_mjx.registry.register(...)` at import.
 from envs_mjx.tasks import hopper  # noqa: F401
 from envs_mjx.tasks import ant  # noqa: F401
 from envs_mjx.tasks import humanoid  # noqa: F401

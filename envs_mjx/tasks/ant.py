@@ -31,9 +31,9 @@ import mujoco
 from brax.envs.base import State
 from mujoco import mjx
 
-from envs_mjx import register
 from envs_mjx.base import SafeMjxEnv, TaskConfig, gymnasium_asset, load_mj_model
 from envs_mjx.physics import PhysicsProfile, fast_profile, task_profiles
+from envs_mjx.registry import register
 
 # Ant's geoms that touch the floor in practice (benchmarks/results/contacts.json; docs/envs.md): the four lower
 # legs, and the torso, on which a flipped ant rests without ending its episode (38% of random-action steps).

@@ -30,8 +30,8 @@ from typing import ClassVar
 import jax
 import jax.numpy as jnp
 
-from envs_mjx import register
 from envs_mjx.base import TaskConfig
+from envs_mjx.registry import register
 from envs_mjx.tasks.ant import AntRobot, AntRobotConfig
 from envs_mjx.tasks.humanoid import HumanoidRobot, HumanoidRobotConfig
 

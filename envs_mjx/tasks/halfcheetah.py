@@ -32,8 +32,8 @@ from __future__ import annotations
 import dataclasses
 from typing import ClassVar
 
-from envs_mjx import register
 from envs_mjx.physics import PhysicsProfile, fast_profile, task_profiles
+from envs_mjx.registry import register
 from envs_mjx.tasks.planar import PlanarConfig, PlanarSpeedEnv
 
 

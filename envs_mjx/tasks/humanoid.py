@@ -28,8 +28,8 @@ from typing import ClassVar
 import jax
 import jax.numpy as jnp
 
-from envs_mjx import register
 from envs_mjx.physics import PhysicsProfile, fast_profile, task_profiles
+from envs_mjx.registry import register
 from envs_mjx.tasks.ant import FreeBodyLocomotionEnv, FreeBodyRobotConfig, SpeedTask, check_nonnegative, check_range
 
 

@@ -35,7 +35,7 @@ from typing import ClassVar
 
 import jax.numpy as jnp
 
-from envs_mjx import register
+from envs_mjx.registry import register
 from envs_mjx.tasks.planar import PlanarConfig, PlanarSpeedEnv
 
 
