@@ -110,7 +110,6 @@ def test_barrier_waits_for_every_process_and_gives_up_at_its_timeout(tmp_path):
 
 def test_env_benchmark_compiles_first_under_a_barrier(tmp_path):
   from benchmarks import envs as env_bench
-  from focops_jax import probe_envs  # noqa: F401  (registers probe-speed)
 
   out = tmp_path / "envs.json"
   argv = ["--envs", "probe-speed", "--widths", "2", "4", "--steps", "5", "--barrier", f"{tmp_path / 'b'}:1",
@@ -123,7 +122,6 @@ def test_env_benchmark_compiles_first_under_a_barrier(tmp_path):
 
 def test_a_full_forward_reset_ab_keeps_its_tag_beside_the_callers(tmp_path):
   from benchmarks import envs as env_bench
-  from focops_jax import probe_envs  # noqa: F401  (registers probe-speed)
 
   out = tmp_path / "envs.json"
   argv = ["--envs", "probe-speed", "--widths", "2", "--steps", "5", "--tag", "cmdbuf", "--out", str(out)]
@@ -184,7 +182,6 @@ def test_env_benchmark_draws_a_fresh_action_every_step_or_keeps_one(actions, cha
 
 def test_env_benchmark_rows_carry_physics_and_actions_and_anchor_rows_their_kind(tmp_path, monkeypatch):
   from benchmarks import envs as env_bench
-  from focops_jax import probe_envs  # noqa: F401  (registers probe-speed)
 
   monkeypatch.setitem(env_bench.ANCHORS, "brax-fast", "fast")  # brax's trivial test env stands in for its robots
   out = tmp_path / "envs.json"

@@ -10,7 +10,7 @@ import jax
 import numpy as np
 import pytest
 
-from focops_jax import checkpoint, cli, numpy_policy, probe_envs  # noqa: F401  (probe_envs: registers probe-*)
+from focops_jax import checkpoint, cli, numpy_policy
 from focops_jax.saved_policy import load_saved_policy
 from focops_jax.train import make_train
 

@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from focops_jax import probe_envs  # noqa: F401  (registers the probe envs)
+from focops_jax import probe_envs
 from focops_jax.config import TrainConfig
 from focops_jax.train import METRIC_NAMES, make_train
 

@@ -16,7 +16,7 @@ import types
 import numpy as np
 import pytest
 
-from focops_jax import cli, logging_sinks, presets, probe_envs, provenance  # noqa: F401 (registers probes)
+from focops_jax import cli, logging_sinks, presets, provenance
 from focops_jax.train import METRIC_NAMES
 
 BATCH = 2 * 16

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from experiments import paper
-from focops_jax import presets, probe_envs, provenance  # noqa: F401  (probe_envs registers probe-speed)
+from focops_jax import presets, provenance
 from focops_jax.config import paper_config
 
 TINY = ["--envs", "probe-speed", "--seeds", "2", "--samples", "896", "--progress-every", "7",

@@ -8,7 +8,7 @@ import re
 
 import pytest
 
-from focops_jax import cli, presets, probe_envs  # noqa: F401 (probe_envs registers probe-speed)
+from focops_jax import cli, presets
 from focops_jax.config import ALGORITHM_SETTINGS, TrainConfig
 
 CASES = [("probe-speed", "focops"), ("hopper-speed", "cpo"), ("ant-circle", "focops"),

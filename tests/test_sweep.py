@@ -7,7 +7,7 @@ import jax
 import numpy as np
 import pytest
 
-from focops_jax import grid, probe_envs  # noqa: F401  (registers the probe envs)
+from focops_jax import grid
 from focops_jax.cli import SweepArgs, sweep_plan
 from focops_jax.config import TrainConfig
 from focops_jax.sweep import last_episodes_mean, run_sweep
