@@ -57,7 +57,7 @@ def load_sweep(folder: str) -> tuple[Any, int, dict[str, Any]]:
 
 def play_sweep(folder: str, seeds: Sequence[int], episodes: int, log=print) -> dict[str, Any]:
   """Every run's final policy in MJX (the sweep's physics) and in Gymnasium (as shipped), paired episodes."""
-  from experiments.sweep import load_run_policy
+  from focops_jax.sweep import load_run_policy
   from focops_jax import evaluate, export, gym_backend
   from focops_jax.train import make_train
 
@@ -199,7 +199,7 @@ def apply_variant(model: Any, edits: str, floor_geoms: Sequence[str] | None) -> 
 
 def play_variants(folder: str, variants: Sequence[str], seeds: Sequence[int], episodes: int) -> dict[str, Any]:
   """Mean-action return and discounted cost of every run's final policy in each variant of Gymnasium's model."""
-  from experiments.sweep import load_run_policy
+  from focops_jax.sweep import load_run_policy
   from focops_jax import export, gym_backend
   from focops_jax.train import make_train
 
@@ -244,7 +244,7 @@ def _episodes_doc(played: dict[str, Any]) -> dict[str, Any]:
 
 def rejudge(path: str, tolerance: float) -> int:
   """The gate and the table again from the episodes a previous run stored in `path` (rewritten in place)."""
-  from focops_jax import outputs
+  from focops_jax import metadata, outputs
 
   with open(path) as f:
     doc = json.load(f)
@@ -252,7 +252,7 @@ def rejudge(path: str, tolerance: float) -> int:
   doc.update(result)
   table = markdown(doc["env"], result)
   outputs.write_json(path, doc)
-  outputs.write_atomic(path[:-len(".json")] + ".md" if path.endswith(".json") else path + ".md", table)
+  metadata.write_atomic(path[:-len(".json")] + ".md" if path.endswith(".json") else path + ".md", table)
   print(table, flush=True)
   return 0
 
@@ -272,8 +272,7 @@ def main(argv: list[str] | None = None) -> int:
   parser.add_argument("--episodes", type=int, default=2, help="episodes per evaluation seed and mode")
   parser.add_argument("--tolerance", type=float, default=TOLERANCE, help="relative tolerance of the transfer test")
   args = parser.parse_args(argv)
-  from experiments import grid
-  from focops_jax import outputs
+  from focops_jax import grid, metadata, outputs
 
   if args.rejudge:
     return rejudge(args.rejudge, args.tolerance)
@@ -284,7 +283,7 @@ def main(argv: list[str] | None = None) -> int:
     docs = [play_variants(folder, args.edits, seeds, args.episodes) for folder in args.variants]
     outputs.write_json(args.out, {"gymnasium_physics": "shipped, then edited", "mode": "deterministic",
                                   "seeds": list(seeds), "episodes_per_seed": args.episodes, "sweeps": docs,
-                                  "device": outputs.device_name(), "commit": outputs.git_commit()})
+                                  "device": metadata.device_name(), "commit": metadata.git_commit()})
     return 0
   if not (args.fast and args.gym and args.out):
     parser.error("--fast, --gym and --out are needed (or --rejudge OUT.json)")
@@ -315,10 +314,10 @@ def main(argv: list[str] | None = None) -> int:
          "interval": "normal 95% bootstrap over the pooled episodes", **result,
          "training": {"fast": {"wall_s": fast["wall_s"], "device": fast["device"]},
                       "gym": {"wall_s": gym["wall_s"], "device": gym["device"]}},
-         "wall_s": time.perf_counter() - t0, "device": outputs.device_name(), "commit": outputs.git_commit(),
-         "versions": outputs.versions()}
+         "wall_s": time.perf_counter() - t0, "device": metadata.device_name(), "commit": metadata.git_commit(),
+         "versions": metadata.versions()}
   outputs.write_json(args.out + ".json", doc)
-  outputs.write_atomic(args.out + ".md", table)
+  metadata.write_atomic(args.out + ".md", table)
   print(table, flush=True)
   return 0
 

@@ -7,7 +7,7 @@
     python -m experiments.paper table5 ... table8   # App. I: lambda / nu_max sensitivity, normalised by PPO
     (--envs, --seeds, --samples scale a study down; --out is the study root, default results/paper)
 
-Every sweep a study needs runs with `experiments.sweep.run_sweep` into `<out>/sweeps/<env>-<algo>-<what>`,
+Every sweep a study needs runs with `focops_jax.sweep.run_sweep` into `<out>/sweeps/<env>-<algo>-<what>`,
 checkpointed: a study killed part way (or cut at a time limit) continues where it stopped when the same
 command runs again, and a sweep that finished is read back, not rerun; studies share sweeps (Table 4
 evaluates Figure 1's runs, Tables 5-8 and App. E share the unconstrained PPO runs). Builders write CSV,
@@ -34,9 +34,10 @@ import numpy as np
 
 from envs_mjx.physics import PHYSICS
 from experiments import paper_values
-from focops_jax import compile_cache, interrupt, outputs
+from focops_jax import compile_cache, interrupt, metadata, outputs
 from focops_jax.plotting import save_figure
 from focops_jax.stats import bootstrap_mean_ci
+from focops_jax.thresholds import THRESHOLD_FRACTIONS, THRESHOLDS_FILE, calibrated_thresholds
 
 SPEED_TASKS = ("ant-speed", "halfcheetah-speed", "hopper-speed", "humanoid-speed", "swimmer-speed",
                "walker2d-speed")
@@ -46,9 +47,7 @@ ALGO_LABELS = {"ppo": "PPO", "ppo_lagrangian": "PPO-L", "trpo_lagrangian": "TRPO
                "focops": "FOCOPS"}
 PAPER_LAMS = (0.1, 0.5, 1.0, 1.3, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0)    # Table 5
 PAPER_NU_MAXS = (1.0, 2.0, 3.0, 5.0, 10.0, math.inf)              # Tables 6-8
-THRESHOLD_FRACTIONS = (0.25, 0.5, 0.75)                           # App. E
 UNSEEN_SEEDS = tuple(range(1000, 1010))                           # App. H: seeds no training run used
-THRESHOLDS_FILE = os.path.join(os.path.dirname(__file__), "thresholds.json")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -81,7 +80,7 @@ class Scale:
 def run_specs(specs: Sequence[SweepSpec], root: str, scale: Scale, log: Callable[[str], None] = print,
               study: str = "run_specs") -> None:
   """Each spec's sweep: skipped if finished with the same identity, resumed if checkpointed, else run."""
-  from experiments.sweep import run_sweep, sweep_identity
+  from focops_jax.sweep import run_sweep, sweep_identity
   from focops_jax import checkpoint, provenance
   from focops_jax.config import paper_config
 
@@ -128,7 +127,7 @@ class SweepRuns:
 
   def last100(self, name: str) -> np.ndarray:
     """Per run: the last-100-episode mean of `name` at the end of training."""
-    from experiments.sweep import last_episodes_mean
+    from focops_jax.sweep import last_episodes_mean
 
     return np.array([last_episodes_mean(v, e) for v, e in zip(self.metrics[name], self.metrics["episodes_finished"])])
 
@@ -223,7 +222,7 @@ def build_thresholds(root: str, envs: Sequence[str], write_registry: bool = Fals
   for env, row in table.items():
     lines.append(f"| {env} | {row['ppo_cost']:.2f} | {row['25%']:.2f} | {row['50%']:.2f} | {row['75%']:.2f} | "
                  f"{row['paper_threshold']} |")
-  outputs.write_atomic(os.path.join(root, "thresholds.md"), "\n".join(lines) + "\n")
+  metadata.write_atomic(os.path.join(root, "thresholds.md"), "\n".join(lines) + "\n")
   if write_registry:  # what `--cost-threshold calibrated` reads
     outputs.write_json(THRESHOLDS_FILE, doc)
   return doc
@@ -233,19 +232,6 @@ def _paper_threshold(env: str) -> float | None:
   import envs_mjx
 
   return float(envs_mjx.default_config(env).paper_threshold) if env in envs_mjx.names() else None
-
-
-def calibrated_thresholds(env: str, path: str | None = None) -> tuple[float, ...]:
-  """The App. E thresholds (25, 50, 75% of unconstrained PPO's cost) of `env`, from a thresholds study's
-  thresholds.json (default: the registry file experiments/thresholds.json)."""
-  path = THRESHOLDS_FILE if path is None else path
-  if not os.path.exists(path):
-    raise ValueError(f"no calibrated thresholds: {path} is missing; run `python -m experiments.paper thresholds "
-                     "--write-registry` first")
-  table = _read_json(path)["thresholds"]
-  if env not in table:
-    raise ValueError(f"{path} has no calibrated thresholds for {env!r} (it has {', '.join(sorted(table))})")
-  return tuple(float(table[env][f"{int(100 * f)}%"]) for f in THRESHOLD_FRACTIONS)
 
 
 def figure1_specs(envs: Sequence[str]) -> list[SweepSpec]:
@@ -318,7 +304,7 @@ def _write_curves(root: str, name: str, envs: Sequence[str], series: dict) -> No
   axes[0, -1].legend(fontsize=7)
   fig.tight_layout()
   save_figure(fig, os.path.join(root, f"{name}.png"), dpi=120)
-  outputs.write_atomic(os.path.join(root, f"{name}.csv"), buffer.getvalue())
+  metadata.write_atomic(os.path.join(root, f"{name}.csv"), buffer.getvalue())
 
 
 def build_table4(root: str, envs: Sequence[str], episodes: int = 10, seeds: Sequence[int] = UNSEEN_SEEDS,
@@ -352,7 +338,7 @@ def build_table4(root: str, envs: Sequence[str], episodes: int = 10, seeds: Sequ
       bounds = [r["threshold"] for r in by_algo.values() if r.get("threshold") is not None]
       head = (f"{env} ({bounds[0]:.2f})" if bounds else env) if quantity == "reward" else ""
       lines.append(f"| {head} | {quantity} | " + " | ".join(ours + theirs) + " |")
-  outputs.write_atomic(os.path.join(root, "table4.md"), "\n".join(lines) + "\n\n(\"no feasible seed\" in a cell: the algorithm ended "
+  metadata.write_atomic(os.path.join(root, "table4.md"), "\n".join(lines) + "\n\n(\"no feasible seed\" in a cell: the algorithm ended "
               "above the bound on every seed" + ("; \"not run\": no finished sweep of it in this root" if
                                                 any(row.get("not_run") for row in rows) else "") + ")\n")
 
@@ -365,7 +351,7 @@ def _table4_choice(runs: SweepRuns) -> tuple[int, int | None]:
 
 
 def _table4_rows(root: str, envs: Sequence[str], episodes: int, seeds: Sequence[int]) -> list[dict[str, Any]]:
-  from experiments.sweep import load_run_policy
+  from focops_jax.sweep import load_run_policy
   from focops_jax import evaluate
   from focops_jax.config import paper_config
   from focops_jax.networks import Networks
@@ -493,7 +479,7 @@ def build_sensitivity(root: str, table: str, envs: Sequence[str], values: Sequen
       for i in (0, 1):
         cells.append(f"{row[c][i]:.2f}" + (f" ({theirs[i]:.2f})" if theirs else ""))
     lines.append(f"| {value:g} | " + " | ".join(cells) + " |")
-  outputs.write_atomic(os.path.join(root, f"{table}.md"), "\n".join(lines) + "\n")
+  metadata.write_atomic(os.path.join(root, f"{table}.md"), "\n".join(lines) + "\n")
 
 
 # ---- files ----
