@@ -35,10 +35,12 @@ import numpy as np
 from envs_mjx.physics import PHYSICS
 from focops_jax.stats import format_interval
 
+# Each protocol names its estimator: the default changed once (to discounted_steps) and may again.
 PROTOCOLS: dict[str, dict[str, Any]] = {
-    "finished_episodes": {},
+    "finished_episodes": {"jc_estimator": "finished_episodes"},
     "discounted_steps": {"jc_estimator": "discounted_steps"},
-    "reference": {"num_envs": 1, "unroll_length": 2048, "reset_each_iteration": True, "stagger_episodes": False},
+    "reference": {"num_envs": 1, "unroll_length": 2048, "reset_each_iteration": True, "stagger_episodes": False,
+                  "jc_estimator": "finished_episodes"},
 }
 
 

@@ -82,7 +82,17 @@ def test_layouts_run_each_estimator_protocol_once_per_layout_and_the_reference_o
   overrides = {key: o for key, _, _, o in runs}
   assert overrides["discounted_steps 256x8"] == {"jc_estimator": "discounted_steps", "num_envs": 256,
                                                  "unroll_length": 8}
-  assert overrides["reference"]["num_envs"] == 1 and overrides["finished_episodes"] == {}
+  assert overrides["reference"]["num_envs"] == 1
   for bad in ("256", "0x8", "axb"):
     with pytest.raises(ValueError, match="expected"):
       nu_feedback.parse_layout(bad)
+
+
+@pytest.mark.parametrize("protocol, estimator", [("finished_episodes", "finished_episodes"),
+                                                 ("discounted_steps", "discounted_steps"),
+                                                 ("reference", "finished_episodes")])
+def test_each_protocol_runs_its_estimator_whatever_the_default(protocol, estimator):
+  from focops_jax.config import paper_config
+
+  config = paper_config("hopper-speed", **nu_feedback.PROTOCOLS[protocol])
+  assert config.jc_estimator == estimator
