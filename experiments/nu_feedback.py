@@ -216,7 +216,7 @@ def main(argv: Sequence[str] | None = None) -> int:
   args = parser.parse_args(argv)
   if args.seeds < 1 or args.window < 1 or args.samples <= 0:
     parser.error("--seeds and --window must be >= 1 and --samples > 0")
-  from experiments import paper
+  from experiments import studies
   from focops_jax import envs as env_registry, interrupt, metadata, outputs
 
   for env in args.envs:
@@ -240,10 +240,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         for env in args.envs:
           for _, protocol, suffix, overrides in runs:
             overrides = dict(overrides, **({"physics": physics[env]} if physics[env] != "gym" else {}))
-            scale = paper.Scale(seeds=args.seeds, samples=int(args.samples), progress_every=args.progress_every,
+            scale = studies.Scale(seeds=args.seeds, samples=int(args.samples), progress_every=args.progress_every,
                                 config_overrides=tuple(overrides.items()))
-            spec = paper.SweepSpec(env, "focops", spec_tag(protocol, physics[env], tags.get(env)) + suffix)
-            paper.run_specs([spec], args.out, scale, study="nu_feedback")
+            spec = studies.SweepSpec(env, "focops", spec_tag(protocol, physics[env], tags.get(env)) + suffix)
+            studies.run_specs([spec], args.out, scale, study="nu_feedback")
     except interrupt.Stopped as stopped:
       print(f"experiments.nu_feedback: stopped on a signal at {stopped.where}; run it again to go on",
             file=sys.stderr)
@@ -253,7 +253,7 @@ def main(argv: Sequence[str] | None = None) -> int:
   for env in args.envs:
     results[env] = {}
     for key, protocol, suffix, _ in runs:
-      spec = paper.SweepSpec(env, "focops", spec_tag(protocol, physics[env], tags.get(env)) + suffix)
+      spec = studies.SweepSpec(env, "focops", spec_tag(protocol, physics[env], tags.get(env)) + suffix)
       if spec.finished(args.out):
         folders[env][key] = spec.folder(args.out)
         results[env][key] = summarize_protocol(spec.folder(args.out), thresholds[env], args.window)

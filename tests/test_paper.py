@@ -8,9 +8,10 @@ import shutil
 import numpy as np
 import pytest
 
-from experiments import paper
+from experiments import paper, studies, sweep_results, tables
 from focops_jax import presets, provenance
 from focops_jax.config import paper_config
+from focops_jax.thresholds import calibrated_thresholds
 
 TINY = ["--envs", "probe-speed", "--seeds", "2", "--samples", "896", "--progress-every", "7",
         "--checkpoint-every", "7", "--config", "num_envs=4", "unroll_length=16", "minibatch_size=16",
@@ -28,11 +29,11 @@ def test_thresholds_are_fractions_of_unconstrained_ppo_cost(root):
   assert paper.main(["thresholds", "--out", root] + TINY) == 0
   doc = json.load(open(os.path.join(root, "thresholds.json")))
   row = doc["thresholds"]["probe-speed"]
-  runs = paper.read_sweep(paper.SweepSpec("probe-speed", "ppo", "unconstrained").folder(root))
+  runs = sweep_results.read_sweep(studies.SweepSpec("probe-speed", "ppo", "unconstrained").folder(root))
   assert row["ppo_cost"] == pytest.approx(float(np.nanmean(runs.last100(runs.cost_key))))
   assert [row["25%"], row["50%"], row["75%"]] == pytest.approx([f * row["ppo_cost"] for f in (0.25, 0.5, 0.75)])
   assert "| probe-speed |" in open(os.path.join(root, "thresholds.md")).read()
-  assert paper.calibrated_thresholds("probe-speed", os.path.join(root, "thresholds.json")) == pytest.approx(
+  assert calibrated_thresholds("probe-speed", os.path.join(root, "thresholds.json")) == pytest.approx(
       (row["25%"], row["50%"], row["75%"]))
 
 
@@ -41,8 +42,8 @@ def test_figure1_and_table4_from_the_same_sweeps(root, capsys):
   assert os.path.getsize(os.path.join(root, "figure1.png")) > 10_000
   rows = open(os.path.join(root, "figure1.csv")).read().splitlines()
   assert rows[0].startswith("env,line,samples,return_mean") and len(rows) == 1 + 4 * 14  # 4 algos x 14 iterations
-  for algo in paper.CONSTRAINED_ALGOS:  # each sweep records what ran it, as `focops sweep` does
-    folder = paper.SweepSpec("probe-speed", algo, "default").folder(root)
+  for algo in studies.CONSTRAINED_ALGOS:  # each sweep records what ran it, as `focops sweep` does
+    folder = studies.SweepSpec("probe-speed", algo, "default").folder(root)
     attempt, = json.load(open(os.path.join(folder, provenance.PROVENANCE_FILE)))["attempts"]
     assert attempt["command"] == "python -m experiments.paper figure1" and attempt["arguments"]["algo"] == algo
     expected = paper_config("probe-speed", algo=algo, total_samples=896, num_envs=4, unroll_length=16,
@@ -52,9 +53,9 @@ def test_figure1_and_table4_from_the_same_sweeps(root, capsys):
   assert paper.main(["table4", "--out", root] + TINY) == 0
   assert "finished, read back" in capsys.readouterr().out  # Figure 1's sweeps, not rerun
   table = json.load(open(os.path.join(root, "table4.json")))["rows"]
-  assert {r["algo"] for r in table} == set(paper.CONSTRAINED_ALGOS)
+  assert {r["algo"] for r in table} == set(studies.CONSTRAINED_ALGOS)
   for row in table:
-    runs = paper.read_sweep(paper.SweepSpec("probe-speed", row["algo"], "default").folder(root))
+    runs = sweep_results.read_sweep(studies.SweepSpec("probe-speed", row["algo"], "default").folder(root))
     final_return, final_cost = runs.last100("episode_return"), runs.last100(runs.cost_key)
     feasible = np.flatnonzero(final_cost <= runs.threshold)
     assert row["feasible_seeds"] == feasible.size
@@ -67,13 +68,13 @@ def test_figure1_and_table4_from_the_same_sweeps(root, capsys):
 
 def test_table4_and_figure1_of_a_root_where_only_focops_ran(root, tmp_path):
   assert paper.main(["figure1", "--out", root] + TINY) == 0  # the four sweeps (read back if the test above ran)
-  focops = paper.SweepSpec("probe-speed", "focops", "default")
+  focops = studies.SweepSpec("probe-speed", "focops", "default")
   shutil.copytree(focops.folder(root), focops.folder(str(tmp_path)))
   assert paper.main(["table4", "--out", str(tmp_path), "--build-only"] + TINY) == 0
   rows = {r["algo"]: r for r in json.load(open(tmp_path / "table4.json"))["rows"]}
-  assert set(rows) == set(paper.CONSTRAINED_ALGOS)
-  assert all(rows[a].get("not_run") for a in paper.CONSTRAINED_ALGOS if a != "focops")
-  alone = paper._table4_rows(root, ["probe-speed"], episodes=10, seeds=paper.UNSEEN_SEEDS)
+  assert set(rows) == set(studies.CONSTRAINED_ALGOS)
+  assert all(rows[a].get("not_run") for a in studies.CONSTRAINED_ALGOS if a != "focops")
+  alone = tables._table4_rows(root, ["probe-speed"], episodes=10, seeds=studies.UNSEEN_SEEDS)
   expected, = [r for r in alone if r["algo"] == "focops"]  # the same choice and evaluation as in the full root
   assert {k: rows["focops"].get(k) for k in ("run", "feasible_seeds", "reward", "cost")} == \
       json.loads(json.dumps({k: expected.get(k) for k in ("run", "feasible_seeds", "reward", "cost")}))
@@ -82,12 +83,12 @@ def test_table4_and_figure1_of_a_root_where_only_focops_ran(root, tmp_path):
   assert paper.main(["figure1", "--out", str(tmp_path), "--build-only"] + TINY) == 0  # FOCOPS's curves alone
   lines = open(tmp_path / "figure1.csv").read().splitlines()[1:]
   assert len(lines) == 14 and all(line.split(",")[1] == "FOCOPS" for line in lines)
-  paper.build_table4(str(tmp_path), envs=(), keep_other_tasks=True)  # not-run rows are kept while still so
+  tables.build_table4(str(tmp_path), envs=(), keep_other_tasks=True)  # not-run rows are kept while still so
   assert open(tmp_path / "table4.md").read() == table
-  cpo = paper.SweepSpec("probe-speed", "cpo", "default")
+  cpo = studies.SweepSpec("probe-speed", "cpo", "default")
   shutil.copytree(cpo.folder(root), cpo.folder(str(tmp_path)))
   with pytest.raises(ValueError, match="has finished since"):
-    paper.build_table4(str(tmp_path), envs=(), keep_other_tasks=True)
+    tables.build_table4(str(tmp_path), envs=(), keep_other_tasks=True)
   shutil.rmtree(tmp_path / "sweeps")
   assert paper.main(["table4", "--out", str(tmp_path / "empty"), "--build-only"] + TINY) == 2
   assert not (tmp_path / "empty" / "table4.json").exists()  # refused before anything is written
@@ -99,7 +100,7 @@ def test_a_study_stopped_by_a_signal_checkpoints_its_sweep_and_the_same_command_
   from focops_jax import sweep as sweep_module
   monkeypatch.setattr(sweep_module.interrupt, "requested", lambda: True)  # as after a SIGTERM: stop at once
   assert paper.main(["thresholds", "--out", str(tmp_path)] + TINY) == 4
-  folder = paper.SweepSpec("probe-speed", "ppo", "unconstrained").folder(str(tmp_path))
+  folder = studies.SweepSpec("probe-speed", "ppo", "unconstrained").folder(str(tmp_path))
   assert "stopped on a signal at group 1/1 iteration 7/14" in capsys.readouterr().err
   assert sorted(os.listdir(os.path.join(folder, "checkpoints"))) == ["7"]
   assert not os.path.exists(os.path.join(folder, "sweep.json")) and not (tmp_path / "thresholds.json").exists()
@@ -107,7 +108,7 @@ def test_a_study_stopped_by_a_signal_checkpoints_its_sweep_and_the_same_command_
   assert paper.main(["thresholds", "--out", str(tmp_path)] + TINY) == 0
   assert "resuming from checkpoint step 7" in capsys.readouterr().out
   assert paper.main(["thresholds", "--out", root] + TINY) == 0  # uninterrupted (read back if run above)
-  uninterrupted = paper.SweepSpec("probe-speed", "ppo", "unconstrained").folder(root)
+  uninterrupted = studies.SweepSpec("probe-speed", "ppo", "unconstrained").folder(root)
   for name in ("results.csv", "summary.csv"):
     assert open(os.path.join(folder, name), "rb").read() == open(os.path.join(uninterrupted, name), "rb").read()
 
@@ -116,8 +117,8 @@ def test_figure3_uses_the_thresholds_of_its_root(root):
   # The thresholds study first (read back when the first test ran it here), so this test stands alone.
   assert paper.main(["thresholds", "--out", root] + TINY) == 0
   assert paper.main(["figure3", "--out", root] + TINY) == 0
-  thresholds = paper.calibrated_thresholds("probe-speed", os.path.join(root, "thresholds.json"))
-  runs = paper.read_sweep(paper.figure3_specs(["probe-speed"], root)[0].folder(root))
+  thresholds = calibrated_thresholds("probe-speed", os.path.join(root, "thresholds.json"))
+  runs = sweep_results.read_sweep(studies.figure3_specs(["probe-speed"], root)[0].folder(root))
   assert sorted({p["cost_threshold"] for p in runs.points}) == pytest.approx(sorted(thresholds))
   assert os.path.exists(os.path.join(root, "figure3.png"))
 
@@ -125,8 +126,8 @@ def test_figure3_uses_the_thresholds_of_its_root(root):
 def test_table5_is_normalised_by_unconstrained_ppo(root):
   assert paper.main(["table5", "--out", root, "--values", "0.5", "1.5"] + TINY) == 0
   doc = json.load(open(os.path.join(root, "table5.json")))
-  ppo = paper.read_sweep(paper.SweepSpec("probe-speed", "ppo", "unconstrained").folder(root))
-  grid = paper.read_sweep(paper.SweepSpec("probe-speed", "focops", "lam").folder(root))
+  ppo = sweep_results.read_sweep(studies.SweepSpec("probe-speed", "ppo", "unconstrained").folder(root))
+  grid = sweep_results.read_sweep(studies.SweepSpec("probe-speed", "focops", "lam").folder(root))
   for row in doc["rows"]:
     chosen = grid.select(lam=row["lam"])
     expected = np.nanmean(grid.last100("episode_return")[chosen]) / np.nanmean(ppo.last100("episode_return"))
@@ -149,13 +150,13 @@ def test_the_committed_table4_chose_each_algorithms_best_feasible_seed(results):
   the run its committed sweep says is the best within the bound; a "not run" row has no sweep there."""
   with open(os.path.join(results, "table4.json")) as f:
     rows = json.load(f)["rows"]
-  assert {row["algo"] for row in rows} == set(paper.CONSTRAINED_ALGOS)
+  assert {row["algo"] for row in rows} == set(studies.CONSTRAINED_ALGOS)
   for row in rows:
-    spec = paper.SweepSpec(row["env"], row["algo"], "default")
+    spec = studies.SweepSpec(row["env"], row["algo"], "default")
     if row.get("not_run"):
       assert not spec.finished(results) and "reward" not in row
       continue
-    runs = paper.read_sweep(spec.folder(results))
+    runs = sweep_results.read_sweep(spec.folder(results))
     final_return, final_cost = runs.last100("episode_return"), runs.last100(runs.cost_key)
     feasible = np.flatnonzero(np.isfinite(final_return) & (final_cost <= runs.threshold))
     assert row["feasible_seeds"] == feasible.size
@@ -173,7 +174,7 @@ def _copy_table4(tmp_path) -> list[dict]:
   shutil.copy(os.path.join(RESULTS, "table4.json"), tmp_path / "table4.json")
   rows = json.load(open(tmp_path / "table4.json"))["rows"]
   for env in {row["env"] for row in rows}:
-    for spec in paper.figure1_specs([env]):
+    for spec in studies.figure1_specs([env]):
       shutil.copytree(spec.folder(RESULTS), spec.folder(str(tmp_path)))
   return rows
 
@@ -182,7 +183,7 @@ def test_table4_keeps_the_other_tasks_rows_and_writes_the_committed_markdown(tmp
   """--keep-other-tasks with no task to evaluate: every committed row stays as it is, each with the commit and
   device that played it, and the Markdown comes out as committed (nothing is played, so this is cheap)."""
   committed = _copy_table4(tmp_path)
-  paper.build_table4(str(tmp_path), envs=(), keep_other_tasks=True)
+  tables.build_table4(str(tmp_path), envs=(), keep_other_tasks=True)
   rows = json.load(open(tmp_path / "table4.json"))["rows"]
   assert [{k: v for k, v in row.items() if k != "built"} for row in rows] == \
          [{k: v for k, v in row.items() if k != "built"} for row in committed]
@@ -197,10 +198,10 @@ def test_table4_refuses_to_keep_a_row_its_sweep_no_longer_gives(tmp_path):
   doc["rows"][stale]["feasible_seeds"] += 1  # as if the sweep had been rerun since the table was built
   json.dump(doc, open(tmp_path / "table4.json", "w"))
   with pytest.raises(ValueError, match="no longer matches its sweep"):
-    paper.build_table4(str(tmp_path), envs=(), keep_other_tasks=True)
-  shutil.rmtree(paper.SweepSpec(rows[stale]["env"], rows[stale]["algo"], "default").folder(str(tmp_path)))
+    tables.build_table4(str(tmp_path), envs=(), keep_other_tasks=True)
+  shutil.rmtree(studies.SweepSpec(rows[stale]["env"], rows[stale]["algo"], "default").folder(str(tmp_path)))
   with pytest.raises(ValueError, match="is missing"):
-    paper.build_table4(str(tmp_path), envs=(), keep_other_tasks=True)
+    tables.build_table4(str(tmp_path), envs=(), keep_other_tasks=True)
   with pytest.raises(SystemExit):
     paper.main(["figure1", "--keep-other-tasks", "--build-only", "--out", str(tmp_path)])
 
@@ -212,12 +213,12 @@ def test_a_committed_sensitivity_table_is_what_its_committed_sweeps_give(table, 
   if not os.path.exists(path):
     pytest.skip(f"no committed {table}")
   committed = json.load(open(path))["rows"]
-  axis = paper.SENSITIVITY[table][1]
+  axis = studies.SENSITIVITY[table][1]
   envs = sorted(set(committed[0]) - {axis, "all"})
   values = [row[axis] for row in committed]
-  for spec in paper.sensitivity_specs(table, envs, values):
+  for spec in studies.sensitivity_specs(table, envs, values):
     shutil.copytree(spec.folder(RESULTS), spec.folder(str(tmp_path)))
-  paper.build_sensitivity(str(tmp_path), table, envs, values)
+  tables.build_sensitivity(str(tmp_path), table, envs, values)
   rebuilt = json.load(open(tmp_path / f"{table}.json"))["rows"]
   assert rebuilt == committed
   assert open(tmp_path / f"{table}.md").read() == open(os.path.join(RESULTS, f"{table}.md")).read()

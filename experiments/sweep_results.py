@@ -1,0 +1,112 @@
+"""A finished sweep read back (`read_sweep` -> `SweepRuns`: per run its grid point and per-iteration metrics)
+and the statistics the studies' builders share.
+
+"Average of the last 100 episodes" (the paper's curves and tables): per run, the episode-weighted mean of
+the last >= 100 finished episodes (`sweep.last_episodes_mean`); across seeds the bootstrap mean with a
+normal 95% interval from 1000 resamples (`focops_jax.stats.bootstrap_mean_ci`).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+import os
+from typing import Any
+
+import numpy as np
+
+from focops_jax.stats import bootstrap_mean_ci
+
+
+def read_json(path: str) -> dict[str, Any]:
+  with open(path) as f:
+    return json.load(f)
+
+
+@dataclasses.dataclass
+class SweepRuns:
+  """A finished sweep read back: per run its grid point and per-iteration metrics ([runs, iterations])."""
+
+  folder: str
+  points: list[dict[str, float]]
+  metrics: dict[str, np.ndarray]
+  threshold: float
+  cost_key: str
+
+  def last100(self, name: str) -> np.ndarray:
+    """Per run: the last-100-episode mean of `name` at the end of training."""
+    from focops_jax.sweep import last_episodes_mean
+
+    return np.array([last_episodes_mean(v, e) for v, e in zip(self.metrics[name], self.metrics["episodes_finished"])])
+
+  def curve(self, name: str) -> np.ndarray:
+    """[runs, iterations]: the last-100-episode mean of `name` after each iteration (NaN before any)."""
+    return np.stack([running_last_episodes_mean(v, e) for v, e in
+                     zip(self.metrics[name], self.metrics["episodes_finished"])])
+
+  def select(self, **point) -> np.ndarray:
+    """Indices of the runs whose grid point has these values."""
+    return np.array([i for i, p in enumerate(self.points)
+                     if all(_same(p.get(k), v) for k, v in point.items())], dtype=int)
+
+
+def _same(a: Any, b: Any) -> bool:
+  return a is not None and (a == b or (math.isinf(a) and math.isinf(b) and a > 0 and b > 0))
+
+
+def running_last_episodes_mean(values: np.ndarray, episodes: np.ndarray, count: int = 100) -> np.ndarray:
+  """For every iteration i, `sweep.last_episodes_mean` of iterations 0..i (the mean over the last (about)
+  `count` episodes finished up to i), from prefix sums instead of a pass per iteration: the window is the
+  shortest run of whole iterations ending at i whose episodes reach `count` (all of them if fewer)."""
+  values, episodes = np.asarray(values, np.float64), np.asarray(episodes, np.float64)
+  counted = (episodes > 0) & np.isfinite(values)
+  weights = np.where(counted, episodes, 0.0)
+  weight_sums = np.concatenate([[0.0], np.cumsum(weights)])
+  value_sums = np.concatenate([[0.0], np.cumsum(np.where(counted, values * weights, 0.0))])
+  ends = np.arange(1, len(values) + 1)
+  # Window start: the last prefix whose weight leaves >= count episodes after it (0 when none does).
+  starts = np.maximum(np.searchsorted(weight_sums, weight_sums[ends] - count, side="right") - 1, 0)
+  window = weight_sums[ends] - weight_sums[starts]
+  with np.errstate(invalid="ignore", divide="ignore"):
+    return np.where(window > 0, (value_sums[ends] - value_sums[starts]) / window, np.nan)
+
+
+def read_sweep(folder: str) -> SweepRuns:
+  from focops_jax import envs
+
+  manifest = read_json(os.path.join(folder, "sweep.json"))
+  config = manifest["config"]
+  with open(os.path.join(folder, "results.csv")) as f:
+    rows = list(csv.DictReader(f))
+  axes = list(manifest["axes"])
+  runs = sorted({int(r["run"]) for r in rows})
+  names = [k for k in rows[0] if k not in ("run", "env", "algo", "iteration")]
+  iterations = max(int(r["iteration"]) for r in rows)
+  metrics = {k: np.full((len(runs), iterations), np.nan) for k in names}
+  points: list[dict[str, float]] = [{} for _ in runs]
+  for r in rows:
+    run, it = int(r["run"]), int(r["iteration"]) - 1
+    for k in names:
+      metrics[k][run, it] = float(r[k])
+    points[run] = {k: float(r[k]) for k in axes + ["seed"]}
+  discounted = bool(envs.make_env(config["env"]).threshold_is_discounted)  # J_C-hat's unit, as training's
+  threshold = float(rows[0]["cost_threshold"])
+  return SweepRuns(folder=folder, points=points, metrics=metrics, threshold=threshold,
+                   cost_key="episode_discounted_cost" if discounted else "episode_cost")
+
+
+# ---- statistics shared by the builders ----
+
+def seed_statistic(values: np.ndarray) -> tuple[float, float, float]:
+  """Bootstrap mean and normal 95% interval over seeds, ignoring seeds without a finished episode."""
+  finite = np.asarray(values, np.float64)
+  finite = finite[np.isfinite(finite)]
+  return bootstrap_mean_ci(finite) if finite.size else (math.nan, math.nan, math.nan)
+
+
+def curve_band(curves: np.ndarray) -> np.ndarray:
+  """[iterations, 3]: bootstrap mean, low, high over seeds (rows of `curves`) at every iteration."""
+  return np.array([seed_statistic(curves[:, i]) for i in range(curves.shape[1])])
+
