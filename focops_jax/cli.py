@@ -458,7 +458,12 @@ COMMANDS = {"train": (TrainArgs, train, train_plan), "sweep": (SweepArgs, sweep,
 def main(argv: list[str] | None = None) -> int:
   argv = sys.argv[1:] if argv is None else argv
   if not argv or argv[0] not in COMMANDS:
-    print(f"usage: focops {{{','.join(COMMANDS)}}} [--help]", file=sys.stderr)
+    from focops_jax import plugins  # subcommands registered as entry points (focops paper: experiments.paper)
+
+    registered = plugins.commands(COMMANDS)
+    if argv and argv[0] in registered:
+      return plugins.run(registered[argv[0]], argv[1:])
+    print(f"usage: focops {{{','.join([*COMMANDS, *registered])}}} [--help]", file=sys.stderr)
     return 2
   args_class, command, validate = COMMANDS[argv[0]]
   args = tyro.cli(args_class, args=argv[1:], prog=f"focops {argv[0]}")
