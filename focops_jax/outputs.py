@@ -83,8 +83,9 @@ def write_metrics(run_dir: str, metrics: Mapping[str, Any]) -> None:
   write_json(os.path.join(run_dir, "metrics.json"), {c: rows[:, j].tolist() for j, c in enumerate(columns)})
 
 
-def concat_metrics(chunks: list[Mapping[str, Any]]) -> dict[str, np.ndarray]:
-  return {k: np.concatenate([np.asarray(c[k]) for c in chunks]) for k in chunks[0]}
+def concat_metrics(chunks: list[Mapping[str, Any]], axis: int = 0) -> dict[str, np.ndarray]:
+  """Chunks of metrics joined along their iteration axis (1 for vmapped runs: [runs, iterations])."""
+  return {k: np.concatenate([np.asarray(c[k]) for c in chunks], axis=axis) for k in chunks[0]}
 
 
 def save_params(path: str, tree: Any) -> None:

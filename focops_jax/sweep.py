@@ -22,9 +22,8 @@ checkpoints after the chunk in flight and raises `interrupt.Stopped`.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
-import io
+import functools
 import json
 import math
 import os
@@ -34,8 +33,9 @@ from typing import Any, Callable, Mapping, Sequence
 import jax
 import numpy as np
 
-from focops_jax import checkpoint, grid, interrupt, metadata, outputs
+from focops_jax import checkpoint, grid, interrupt, metadata, outputs, runner
 from focops_jax.config import TRACED_FIELDS, TrainConfig
+from focops_jax.sweep_files import hparam_rows, plot_sweep, write_summary, write_tidy_csv
 from focops_jax.stats import last_episodes_mean  # noqa: F401  (also imported from here)
 from focops_jax.train import make_train, nonfinite_quantities
 
@@ -156,8 +156,7 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
   base = trainer.hparams()
   num_iterations = config.num_iterations
   resumed_group_iterations = 0 if resume_meta is None else int(resume_meta["group_iterations"]) % num_iterations
-  wanted = min(progress_every, checkpoint_every) if checkpoint_every > 0 else progress_every
-  chunk = checkpoint.chunk_size(num_iterations, wanted, resumed_group_iterations)
+  chunk = runner.chunk_size(num_iterations, progress_every, checkpoint_every, resumed_group_iterations)
   traces = {"count": 0}
 
   def run_chunk(state, hp):
@@ -195,7 +194,7 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
     state = jax.eval_shape(init_runs, hp)
     return run_runs.lower(state, hp).compile()
 
-  t0 = time.perf_counter()
+  run = runner.Run(checkpoints, identity, checkpoint_every)
   if runs_per_group is None:
     # Whole multiples of the device count, so that every device gets the same number of runs.
     runs_per_group, program = fit_runs_per_group(compile_for, len(points), device_memory_limit(),
@@ -204,7 +203,7 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
     if resume_meta is None:  # a resumed sweep keeps its groups (padded to its device count then)
       runs_per_group = max(1, min(runs_per_group, len(points)))
     program = compile_for(runs_per_group)
-  compile_s = time.perf_counter() - t0
+  compile_s = run.seconds()
   init_runs, _, sharding = programs_for(runs_per_group)
   place = (lambda tree: tree) if sharding is None else (lambda tree: jax.device_put(tree, sharding))
   group_devices = 1 if sharding is None else sharding.mesh.devices.size
@@ -217,14 +216,9 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
 
   all_metrics: list[dict[str, np.ndarray]] = []   # finished groups
   start_group, restored_state, resumed_step = 0, None, None
-  # Seconds of the earlier processes up to the checkpoint this one resumes from (time a killed process spent
-  # past its last checkpoint is redone here, so not counted); None: a checkpoint from before it was recorded.
-  earlier_s: float | None = 0.0
   if resume_meta is not None:
-    template = jax.eval_shape(init_runs, grid.stack_hparams(base, groups[0]))
-    restored = checkpoints.restore_newest(template, identity, log=log)
+    restored = run.restore(jax.eval_shape(init_runs, grid.stack_hparams(base, groups[0])), log=log)
     resumed_step, meta = restored.step, restored.meta
-    earlier_s = meta.get("elapsed_s")
     group, group_iterations = int(meta["group"]), int(meta["group_iterations"])
     all_metrics = [restored.history[_group_key(g)] for g in range(group)]
     if group_iterations == num_iterations:
@@ -234,79 +228,75 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
       start_group, restored_state = group, (restored.state, restored.history[_group_key(group)], group_iterations)
     log(f"resuming from checkpoint step {resumed_step}: group {group + 1}/{len(groups)} at iteration "
         f"{group_iterations}/{num_iterations}")
+  hparams = hparam_rows(base, points)
   reported: set[int] = set()
   pace = _Pace(total=len(groups) * num_iterations)
+
+  def report(g: int, c: runner.Chunk) -> None:
+    """Progress, newly failed runs, results.csv so far, and the group's policies once it is done."""
+    # The summary's statistic (last 100 episodes so far), not the last chunk's: with long episodes a
+    # chunk often ends none, and one episode is noise.
+    episodes = np.asarray(c.history["episodes_finished"])
+    ret = [last_episodes_mean(r, e) for r, e in zip(c.history["episode_return"], episodes)]
+    cost = [last_episodes_mean(v, e) for v, e in zip(c.history[cost_key], episodes)]
+    log(f"group {g + 1}/{len(groups)} iter {c.done}/{num_iterations}: last-100-episode return {_spread(ret)}, "
+        f"cost {_spread(cost)}, nu mean {np.mean(c.metrics['nu'][:, -1]):.3f}, {run.seconds():.0f} s"
+        f"{pace.eta(g * num_iterations + c.done)}")
+    for r in np.flatnonzero(np.asarray(c.metrics["nonfinite"])[:, -1]):
+      index = g * runs_per_group + int(r)
+      if index < num_real and index not in reported:
+        reported.add(index)
+        failure = find_failures([points[index]], c.history["nonfinite"][r:r + 1])[0]
+        log(f"run {index} ({failure['label']}): non-finite {', '.join(failure['quantities'])} at iteration "
+            f"{failure['iteration']}; frozen there, the other runs go on")
+    if out_dir is not None:  # finished groups in full, the current one up to this iteration
+      write_tidy_csv(os.path.join(out_dir, "results.csv"), config, points, hparams, all_metrics + [c.history])
+    if out_dir is not None and c.done >= num_iterations:  # before the group's last checkpoint: a resume
+      # past this group never comes back here. Each run's final policy, for evaluation (e.g. Table 4).
+      outputs.save_params(os.path.join(out_dir, POLICIES_DIR, f"{_group_key(g)}.npz"),
+                          jax.device_get(jax.vmap(trainer.policy_params)(c.state)))
+
+  def snapshot(g: int, done: int, current: dict[str, np.ndarray]):
+    """The checkpoint after `done` iterations of group `g`: every group's metrics so far."""
+    history = {_group_key(i): m for i, m in enumerate(all_metrics + [current])}
+    return g * num_iterations + done, history, {
+        "runs_per_group": runs_per_group, "group": g, "group_iterations": done, "num_groups": len(groups),
+        "iteration": done}
+
   for g in range(start_group, len(groups)):
-    group = groups[g]
-    hp = place(grid.stack_hparams(base, group))
+    hp = place(grid.stack_hparams(base, groups[g]))
     if restored_state is not None and g == start_group:
       state, history, first = restored_state
-      state = place(state)  # gathered on the host in the checkpoint: spread it over this process's devices
-      group_chunks = [history]
+      state, history = place(state), [history]  # gathered on the host in the checkpoint: spread over the devices
     else:
-      state, group_chunks, first = init_runs(hp), [], 0
-    last_saved = first
-    for start in range(first, num_iterations, chunk):
-      state, metrics = program(state, hp)
-      metrics = jax.device_get(metrics)
-      group_chunks.append(metrics)
-      done = start + chunk
-      current = _concat_iterations(group_chunks)
-      # The summary's statistic (last 100 episodes so far), not the last chunk's: with long episodes a
-      # chunk often ends none, and one episode is noise.
-      episodes = np.asarray(current["episodes_finished"])
-      ret = [last_episodes_mean(r, e) for r, e in zip(current["episode_return"], episodes)]
-      cost = [last_episodes_mean(c, e) for c, e in zip(current[cost_key], episodes)]
-      log(f"group {g + 1}/{len(groups)} iter {done}/{num_iterations}: last-100-episode return {_spread(ret)}, "
-          f"cost {_spread(cost)}, nu mean {np.mean(metrics['nu'][:, -1]):.3f}, {time.perf_counter() - t0:.0f} s"
-          f"{pace.eta(g * num_iterations + done)}")
-      for r in np.flatnonzero(np.asarray(metrics["nonfinite"])[:, -1]):
-        run = g * runs_per_group + int(r)
-        if run < num_real and run not in reported:
-          reported.add(run)
-          failure = find_failures([points[run]], current["nonfinite"][r:r + 1])[0]
-          log(f"run {run} ({failure['label']}): non-finite {', '.join(failure['quantities'])} at iteration "
-              f"{failure['iteration']}; frozen there, the other runs go on")
-      if out_dir is not None:  # finished groups in full, the current one up to this iteration
-        write_tidy_csv(os.path.join(out_dir, "results.csv"), config, points, _hparam_rows(base, points),
-                       all_metrics + [current])
-      if out_dir is not None and done >= num_iterations:  # before the group's last checkpoint: a resume
-        # past this group never comes back here. Each run's final policy, for evaluation (e.g. Table 4).
-        outputs.save_params(os.path.join(out_dir, POLICIES_DIR, f"{_group_key(g)}.npz"),
-                            jax.device_get(jax.vmap(trainer.policy_params)(state)))
-      due = checkpoint.checkpoint_due(done, last_saved, chunk, checkpoint_every, num_iterations)
-      stopping = interrupt.requested() and not (g == len(groups) - 1 and done >= num_iterations)
-      if checkpoints is not None and (due or stopping):
-        history = {_group_key(i): m for i, m in enumerate(all_metrics + [current])}
-        checkpoints.save(g * num_iterations + done, state, history, {
-            "kind": "sweep", "identity": identity, "runs_per_group": runs_per_group, "group": g,
-            "group_iterations": done, "num_groups": len(groups), "iteration": done,
-            "elapsed_s": checkpoint.elapsed_s(earlier_s, time.perf_counter() - t0)})
-        last_saved = done
-      if stopping:
-        if checkpoints is not None:
-          checkpoints.close()
-        resumable = (f"checkpoint step {g * num_iterations + done} in {checkpoints.directory}; --resume continues"
-                     if checkpoints is not None else "no checkpoint (checkpoint_every 0): a rerun starts over")
-        raise interrupt.Stopped(f"group {g + 1}/{len(groups)} iteration {done}/{num_iterations} "
-                                f"({out_dir}/results.csv holds the iterations so far; {resumable})")
-    all_metrics.append(_concat_iterations(group_chunks))
-  if checkpoints is not None:
-    checkpoints.close()
+      state, history, first = init_runs(hp), [], 0
+    segment = run.drive(lambda s, hp=hp: program(s, hp), state, total=num_iterations, chunk=chunk,
+                        first=first, history=history, axis=1, final=g == len(groups) - 1,
+                        on_chunk=functools.partial(report, g), snapshot=functools.partial(snapshot, g))
+    if segment.end == "stopped":
+      run.close()
+      resumable = (f"checkpoint step {g * num_iterations + segment.done} in {run.checkpoints.directory}; "
+                   "--resume continues" if run.checkpoints is not None
+                   else "no checkpoint (checkpoint_every 0): a rerun starts over")
+      raise interrupt.Stopped(f"group {g + 1}/{len(groups)} iteration {segment.done}/{num_iterations} "
+                              f"({out_dir}/results.csv holds the iterations so far; {resumable})")
+    all_metrics.append(segment.history)
+  run.close()
   metrics = _concat_groups(all_metrics, num_real)
-  wall = time.perf_counter() - t0
-  result = SweepResult(points=points, hparams=_hparam_rows(base, points), metrics=metrics, wall_s=wall,
+  wall = run.seconds()
+  result = SweepResult(points=points, hparams=hparams, metrics=metrics, wall_s=wall,
                        compile_s=compile_s, runs_per_group=runs_per_group, traces=traces["count"],
                        failures=find_failures(points, metrics["nonfinite"]), resumed_from_step=resumed_step)
   if out_dir is not None:
     write_tidy_csv(os.path.join(out_dir, "results.csv"), config, points, result.hparams, metrics)
-    write_summary(os.path.join(out_dir, "summary.csv"), config, result, trainer.env.threshold_is_discounted)
-    plot_sweep(os.path.join(out_dir, "curves.png"), config, result, float(base.cost_threshold),
+    write_summary(os.path.join(out_dir, "summary.csv"), config, result.hparams, metrics, result.failures,
+                  trainer.env.threshold_is_discounted)
+    plot_sweep(os.path.join(out_dir, "curves.png"), config, points, metrics, float(base.cost_threshold),
                trainer.env.threshold_is_discounted)
     outputs.write_json(os.path.join(out_dir, "sweep.json"), outputs.run_manifest(config, {
         "axes": {k: list(v) for k, v in axes.items()}, "seeds": list(seeds), "num_runs": num_real,
         "runs_per_group": runs_per_group, "num_devices": group_devices, "wall_s": wall, "compile_s": compile_s,
-        "wall_s_all_segments": checkpoint.elapsed_s(earlier_s, wall),
+        "wall_s_all_segments": run.elapsed_s(wall),
         "total_samples_all_runs": int(num_real * num_iterations * config.batch_size),
         "resumed_from_step": resumed_step,
         "failures": [{k: v for k, v in f.items() if k != "point"} for f in result.failures]}))
@@ -348,80 +338,9 @@ def _group_key(group: int) -> str:
   return f"group_{group:03d}"
 
 
-def plot_sweep(path: str, config: TrainConfig, result: SweepResult, threshold: float,
-               threshold_is_discounted: bool) -> None:
-  """Learning curves: one line per grid point (mean over its seeds, band = min..max), threshold drawn."""
-  from focops_jax.plotting import plot_sweep_curves
-
-  cost_key = "episode_discounted_cost" if threshold_is_discounted else "episode_cost"
-  groups: dict[str, list[int]] = {}
-  for run, point in enumerate(result.points):
-    label = ", ".join(f"{k}={v:g}" for k, v in point.items() if k not in ("seed", "eta")) or config.algo
-    groups.setdefault(label, []).append(run)
-  m = result.metrics
-  series = {f"{label} ({len(runs)} seeds)": (m["episode_return"][runs], m[cost_key][runs])
-            for label, runs in groups.items()}
-  plot_sweep_curves(m["samples"][0], series, path, threshold=threshold,
-                    cost_label=cost_key.replace("_", " "), title=f"{config.algo} on {config.env}")
-
-
-def _concat_iterations(chunks: list[Mapping[str, np.ndarray]]) -> dict[str, np.ndarray]:
-  return {k: np.concatenate([np.asarray(c[k]) for c in chunks], axis=1) for k in chunks[0]}
-
-
 def _concat_groups(groups: list[Mapping[str, np.ndarray]], num_real: int) -> dict[str, np.ndarray]:
   merged = {k: np.concatenate([g[k] for g in groups], axis=0) for k in groups[0]}
   return {k: v[:num_real] for k, v in merged.items()}
-
-
-def _hparam_rows(base: Any, points: Sequence[Mapping[str, Any]]) -> list[dict[str, float]]:
-  rows = []
-  for point in points:
-    row = {name: float(np.asarray(getattr(base, name))) for name in TRACED_FIELDS}
-    row.update({k: float(v) for k, v in point.items()})
-    row["seed"] = int(point["seed"])
-    rows.append(row)
-  return rows
-
-
-def write_tidy_csv(path: str, config: TrainConfig, points, hparams,
-                   metrics: Mapping[str, np.ndarray] | Sequence[Mapping[str, np.ndarray]]) -> None:
-  """One row per run x iteration; every traced hyperparameter in its own column. `metrics`: name ->
-  [runs, iterations], or a list of such blocks of consecutive runs whose iteration counts may differ (a
-  sweep in progress: the finished groups, then the current one so far); runs past `points` (padding) are
-  left out."""
-  blocks = [metrics] if isinstance(metrics, Mapping) else list(metrics)
-  metric_names = ["samples"] + sorted(k for k in blocks[0] if k != "samples")
-  buffer = io.StringIO()
-  writer = csv.writer(buffer)
-  writer.writerow(["run", "env", "algo"] + list(TRACED_FIELDS) + ["iteration"] + metric_names)
-  run = 0
-  for block in blocks:
-    num_runs, num_iterations = block["samples"].shape
-    for index in range(min(num_runs, len(points) - run)):
-      head = [run, config.env, config.algo] + [_fmt(hparams[run][name]) for name in TRACED_FIELDS]
-      for it in range(num_iterations):
-        writer.writerow(head + [it + 1] + [_fmt(block[name][index, it]) for name in metric_names])
-      run += 1
-  metadata.write_atomic(path, buffer.getvalue())
-
-
-def write_summary(path: str, config: TrainConfig, result: SweepResult, threshold_is_discounted: bool) -> None:
-  cost_key = "episode_discounted_cost" if threshold_is_discounted else "episode_cost"
-  buffer = io.StringIO()
-  writer = csv.writer(buffer)
-  writer.writerow(["run", "env", "algo"] + list(TRACED_FIELDS) +
-                  ["last100_return", "last100_cost", "final_nu", "samples", "status"])
-  m = result.metrics
-  status = {f["run"]: f"nonfinite at iteration {f['iteration']}: {'+'.join(f['quantities'])}"
-            for f in find_failures(result.points, m["nonfinite"])}
-  for run in range(m["samples"].shape[0]):
-    episodes = m["episodes_finished"][run]
-    writer.writerow([run, config.env, config.algo] + [_fmt(result.hparams[run][n]) for n in TRACED_FIELDS] + [
-        _fmt(last_episodes_mean(m["episode_return"][run], episodes)),
-        _fmt(last_episodes_mean(m[cost_key][run], episodes)),
-        _fmt(m["nu"][run, -1]), int(m["samples"][run, -1]), status.get(run, "ok")])
-  metadata.write_atomic(path, buffer.getvalue())
 
 
 def _spread(values: Sequence[float]) -> str:
@@ -430,8 +349,3 @@ def _spread(values: Sequence[float]) -> str:
   if not finite:
     return "n/a (no episode ended)"
   return f"{np.mean(finite):.2f} [{min(finite):.2f}, {max(finite):.2f}]"
-
-
-def _fmt(value: Any) -> str:
-  value = float(value)
-  return repr(int(value)) if value.is_integer() and abs(value) < 2**53 else f"{value:.8g}"

@@ -1,0 +1,184 @@
+"""`focops sweep`: a grid of runs, its flags and its checks before any compile (registered in cli.COMMANDS).
+
+The grid itself runs in focops_jax/sweep.py (`run_sweep`), on focops_jax/runner.py's host loop.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import sys
+from typing import Optional
+
+from focops_jax import interrupt, presets
+from focops_jax.config import TrainConfig
+from focops_jax.flags import check_count
+from focops_jax.runner import EXIT_NONFINITE
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepArgs:
+  """A grid of runs (Cartesian product of the lists x seeds), vmapped: one compile for the whole grid."""
+
+  env: Optional[str] = None
+  """Task name (default hopper-speed, or the --config file's env)."""
+  algo: Optional[str] = None
+  """Algorithm: focops, ppo, ppo_lagrangian (or ppo-lag), trpo_lagrangian (or trpo-lag), cpo; default focops,
+  or the --config file's algo."""
+  preset: Optional[presets.PresetName] = None
+  """Base settings under the config file and the flags: paper (the default) or fast (docs/quickstart.md)."""
+  physics: Optional[str] = None
+  """The tasks' physics profile: gym (Gymnasium's model, the default), fast or candidate (docs/envs.md)."""
+  config: Optional[str] = None
+  """TOML file of TrainConfig fields (and `preset`) for the grid's base config; flags override it."""
+  lam: Optional[str] = None
+  """Temperature values, e.g. 0.1,0.5,1,1.5 (each > 0)."""
+  nu_max: Optional[str] = None
+  """nu_max values, e.g. 1,2,3,5,10,inf (each >= 0)."""
+  delta: Optional[str] = None
+  """Trust-region bounds (each > 0)."""
+  cost_threshold: Optional[str] = None
+  """Cost bounds b (each > 0), or `calibrated`: the App. E thresholds (25/50/75% of unconstrained PPO's
+  cost) from experiments/thresholds.json (`python -m experiments.paper thresholds --write-registry`)."""
+  axis: tuple[str, ...] = ()
+  """Any other traced hyperparameter, as NAME=v1,v2 (e.g. eta=0.01,0.02)."""
+  seeds: str = "1"
+  """A count (10 = seeds 0..9) or a list (0,3,7)."""
+  samples: Optional[str] = None
+  """Samples per run (default 1e6, or the --config file's total_samples)."""
+  num_envs: Optional[int] = None
+  """Parallel envs per run (default: the preset's or the --config file's)."""
+  unroll_length: Optional[int] = None
+  """Steps each env takes per iteration (default: the preset's or the --config file's)."""
+  minibatch_size: Optional[int] = None
+  """Samples per minibatch; must divide num_envs * unroll_length (default: the preset's or the file's)."""
+  stagger_episodes: Optional[bool] = None
+  """Shorten each env's first episode by a random number of steps (default True, or the --config file's);
+  False: the envs reset together (docs/focops.md)."""
+  jc_estimator: Optional[str] = None
+  """How J_C-hat is estimated: discounted_steps (every step of the batch, the default) or finished_episodes
+  (the original's; docs/focops.md)."""
+  reset_each_iteration: Optional[bool] = None
+  """Reset every env at the start of each iteration (the original's collection; docs/focops.md)."""
+  runs_per_group: Optional[int] = None
+  """Runs vmapped at once (default: as many as the device memory holds)."""
+  num_devices: Optional[int] = None
+  """Devices the runs are spread over (default: every device JAX sees; each run stays on one device)."""
+  progress_every: int = 10
+  """Iterations per compiled chunk (progress and CSV after each)."""
+  checkpoint_every: int = 50
+  """Save a checkpoint (the group's state + every metric so far) at least every N iterations and after each
+  group, under <out>/checkpoints; 0 = never."""
+  resume: bool = False
+  """Continue the sweep in --out from its newest complete checkpoint (same grid and settings)."""
+  out: Optional[str] = None
+  """Output folder (default runs/sweep-<env>-<algo>)."""
+  tensorboard: bool = False
+  """At the end, write each run's curves as a TensorBoard run under <out>/tb/run-<i>-<point>."""
+
+
+def sweep_plan(args: SweepArgs) -> tuple[TrainConfig, dict[str, tuple[float, ...]], tuple[int, ...]]:
+  """Validate every flag (messages name the flag) and build the config, the axes and the seeds."""
+  from focops_jax import grid
+  from focops_jax.sweep import SWEEPABLE
+
+  axes: dict[str, tuple[float, ...]] = {}
+  checks = {"lam": dict(positive=True), "nu_max": dict(nonnegative=True, allow_inf=True),
+            "delta": dict(positive=True), "cost_threshold": dict(positive=True)}
+  for name, rules in checks.items():
+    text = getattr(args, name)
+    if name == "cost_threshold" and text == "calibrated":  # App. E: 25/50/75% of unconstrained PPO's cost
+      from focops_jax.thresholds import calibrated_thresholds
+
+      axes[name] = calibrated_thresholds(presets.chosen_env(args.env, args.config))  # --env may be the file's
+    elif text is not None:
+      axes[name] = grid.parse_number_list(f"--{name.replace('_', '-')}", text, **rules)
+  for item in args.axis:
+    name, sep, values = item.partition("=")
+    if not sep or name not in SWEEPABLE:
+      raise ValueError(f"--axis: expected NAME=v1,v2 with NAME one of {', '.join(SWEEPABLE)}, got {item!r}")
+    if name in axes:
+      raise ValueError(f"--axis: {name} is given twice")
+    axes[name] = grid.parse_number_list(f"--axis {name}", values, allow_inf=True)
+  seeds = grid.parse_seeds("--seeds", args.seeds)
+  samples = None
+  if args.samples is not None:
+    try:
+      samples = float(args.samples)
+    except ValueError:
+      raise ValueError(f"--samples: expected a number like 1e6, got {args.samples!r}") from None
+    if not (math.isfinite(samples) and samples > 0 and samples.is_integer()):
+      raise ValueError(f"--samples: expected a positive whole number, got {args.samples!r}")
+  flags = {k: getattr(args, k) for k in ("algo", "physics", "num_envs", "unroll_length", "minibatch_size",
+                                         "stagger_episodes", "jc_estimator", "reset_each_iteration")}
+  flags["total_samples"] = None if samples is None else int(samples)
+  config = presets.resolve(env=args.env, preset=args.preset, config_file=args.config, flags=flags).config
+  for name, values in axes.items():  # each grid point must itself be a valid config
+    for value in values:
+      config.replace(**{name: value})
+  check_count("--progress-every", args.progress_every, 1)
+  check_count("--checkpoint-every", args.checkpoint_every, 0)
+  if args.runs_per_group is not None:
+    check_count("--runs-per-group", args.runs_per_group, 1)
+  return config, axes, seeds
+
+
+def sweep_out_dir(args: SweepArgs, config: TrainConfig) -> str:
+  return args.out or os.path.join("runs", f"sweep-{config.env}-{config.algo}")
+
+
+def validate_sweep(args: SweepArgs) -> None:
+  """The flags (`sweep_plan`), the output folder and (with --resume) the checkpoint, before any compile."""
+  from focops_jax.sweep import sweep_identity
+  from focops_jax import checkpoint, logging_sinks
+
+  config, axes, seeds = sweep_plan(args)
+  logging_sinks.options_from(args).check()
+  if args.num_devices is not None:
+    from focops_jax.sweep import runs_devices
+
+    try:
+      runs_devices(args.num_devices)  # the sweep's own check, before any compile
+    except ValueError as error:
+      raise ValueError(f"--num-devices: {error}") from None
+  if args.resume and args.checkpoint_every == 0:
+    raise ValueError("--resume needs checkpoints to go on writing: --checkpoint-every must be > 0")
+  out = checkpoint.ensure_writable_dir(sweep_out_dir(args, config), "--out")
+  meta = checkpoint.check_run_folder(os.path.join(out, "checkpoints"), resume=args.resume,
+                                     expected=sweep_identity(config, axes, seeds))
+  if meta is not None and args.runs_per_group is not None and args.runs_per_group != meta["runs_per_group"]:
+    raise ValueError(f"--runs-per-group: the checkpointed sweep ran {meta['runs_per_group']} runs per group; "
+                     f"resume it with that (or leave the flag out), not {args.runs_per_group}")
+
+
+def sweep(args: SweepArgs) -> int:
+  from focops_jax.sweep import point_label, run_sweep
+  from focops_jax import logging_sinks, provenance
+
+  validate_sweep(args)
+  config, axes, seeds = sweep_plan(args)
+  out = sweep_out_dir(args, config)
+  provenance.record_run(out, config, "sweep", args)
+  try:
+    result = run_sweep(config, axes, seeds, out_dir=out, progress_every=args.progress_every,
+                       runs_per_group=args.runs_per_group, checkpoint_every=args.checkpoint_every,
+                       resume=args.resume, num_devices=args.num_devices,
+                       log=lambda line: print(line, flush=True))
+  except interrupt.Stopped as stopped:
+    print(f"focops sweep: stopped on a signal at {stopped.where}", file=sys.stderr, flush=True)
+    return interrupt.EXIT_STOPPED
+  if args.tensorboard:
+    logging_sinks.write_sweep_tensorboard(out, result.points, result.metrics, point_label)
+  print(f"done: {len(result.points)} runs in {result.wall_s:.1f} s (compile {result.compile_s:.1f} s) -> "
+        f"{out}/results.csv, summary.csv", flush=True)
+  if result.failures:
+    for failure in result.failures:
+      print(f"focops sweep: error: run {failure['run']} ({failure['label']}) became non-finite "
+            f"({', '.join(failure['quantities'])}) at iteration {failure['iteration']} and was frozen there; "
+            "the other runs went on", file=sys.stderr, flush=True)
+    print(f"focops sweep: {len(result.failures)} of {len(result.points)} runs failed; their rows in "
+          f"{out}/results.csv carry nonfinite != 0 and NaN metrics from that iteration, summary.csv's status "
+          "says which", file=sys.stderr, flush=True)
+    return EXIT_NONFINITE
+  return 0

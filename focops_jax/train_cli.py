@@ -1,0 +1,257 @@
+"""`focops train`: one run, its flags, its checks before any compile, and its files (registered in cli.COMMANDS).
+
+The host loop (chunks, checkpoints, --resume, a stop on a signal) is focops_jax/runner.py's; this module
+says what a chunk means to a train run: a progress line, metrics.csv/json and the logging sinks after each,
+failure.json when the run becomes non-finite, and params.npz, curves.png, summary.json at the end.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import sys
+import time
+from typing import Annotated, Any, Optional
+
+import tyro
+
+from focops_jax import interrupt, presets, runner
+from focops_jax.config import FIELD_HELP, TrainConfig
+from focops_jax.flags import check_count
+from focops_jax.runner import EXIT_NONFINITE
+
+# Every TrainConfig field except `env` becomes an optional flag; unset flags keep the preset's or the config
+# file's value (focops_jax/presets.py).
+_OVERRIDABLE = [f for f in dataclasses.fields(TrainConfig) if f.name != "env"]
+
+
+def _field_type(field: dataclasses.Field) -> Any:
+  # config.py uses postponed annotations: resolve the string in that module's namespace.
+  kind = field.type
+  return eval(kind, vars(sys.modules[TrainConfig.__module__])) if isinstance(kind, str) else kind
+
+
+TrainOverrides = dataclasses.make_dataclass(
+    "TrainOverrides",
+    [(f.name, Annotated[Optional[_field_type(f)], tyro.conf.arg(help=FIELD_HELP[f.name])],
+      dataclasses.field(default=None)) for f in _OVERRIDABLE],
+    frozen=True)
+TrainOverrides.__doc__ = "Explicit flags: they override the --config file and the preset; unset = their value."
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainArgs:
+  """Train FOCOPS on an MJX task, show progress, write metrics, curves and final parameters."""
+
+  env: Optional[str] = None
+  """Task name (see `envs_mjx.names()`); default hopper-speed, or the --config file's env."""
+  preset: Optional[presets.PresetName] = None
+  """Settings under the config file and the flags: paper (Table 3 / G.2.2, the default) or fast (GPU batch
+  structure, a departure: docs/quickstart.md)."""
+  config: Optional[str] = None
+  """TOML file of TrainConfig fields (and `preset`); it overrides the preset, explicit flags override it."""
+  out: Optional[str] = None
+  """Run directory (default runs/<env>-<algo>-seed<seed>)."""
+  progress_every: int = 5
+  """Iterations per compiled chunk: progress is printed and metrics written after each chunk."""
+  checkpoint_every: int = 50
+  """Save a checkpoint (whole training state + metrics so far) at least every N iterations and at the end,
+  under <out>/checkpoints; 0 = never."""
+  resume: bool = False
+  """Continue the run in --out from its newest complete checkpoint (same settings as the run's own)."""
+  plot: bool = True
+  """Write curves.png (return and cost vs samples, threshold drawn)."""
+  tensorboard: bool = False
+  """Log every metric to TensorBoard event files under <out>/tb after each chunk."""
+  wandb: bool = False
+  """Log to Weights & Biases too (optional package: pip install wandb)."""
+  wandb_project: Optional[str] = None
+  """W&B project (default: W&B's own default)."""
+  wandb_name: Optional[str] = None
+  """W&B run name (default: W&B picks one)."""
+  overrides: tyro.conf.OmitArgPrefixes[TrainOverrides] = dataclasses.field(default_factory=TrainOverrides)
+
+
+def _fmt(x: float) -> str:
+  return "n/a" if not math.isfinite(x) else f"{x:,.1f}" if abs(x) >= 10 else f"{x:.3f}"
+
+
+def config_from_args(args: TrainArgs) -> TrainConfig:
+  """Preset < config file < explicit flags (focops_jax/presets.py)."""
+  return presets.resolve(env=args.env, preset=args.preset, config_file=args.config,
+                         flags=dataclasses.asdict(args.overrides)).config
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainPlan:
+  config: TrainConfig
+  run_dir: str
+  checkpoint_dir: str
+  resume_meta: dict[str, Any] | None  # the newest checkpoint's meta when resuming
+
+
+def train_identity(config: TrainConfig) -> dict[str, Any]:
+  """What a train checkpoint must match to be resumed: every config field (`config.identity_fields`)."""
+  from focops_jax.config import identity_fields
+
+  return {"kind": "train", "config": identity_fields(config)}
+
+
+def train_plan(args: TrainArgs) -> TrainPlan:
+  """Validate every flag, the run folder and (with --resume) the checkpoint, before anything compiles."""
+  from focops_jax import checkpoint, logging_sinks
+
+  config = config_from_args(args)
+  check_count("--progress-every", args.progress_every, 1)
+  check_count("--checkpoint-every", args.checkpoint_every, 0)
+  logging_sinks.options_from(args).check()
+  if args.resume and args.checkpoint_every == 0:
+    raise ValueError("--resume needs checkpoints to go on writing: --checkpoint-every must be > 0")
+  run_dir = args.out or os.path.join("runs", f"{config.env}-{config.algo}-seed{config.seed}")
+  run_dir = checkpoint.ensure_writable_dir(run_dir, "--out")
+  checkpoint_dir = os.path.join(run_dir, "checkpoints")
+  meta = checkpoint.check_run_folder(checkpoint_dir, resume=args.resume, expected=train_identity(config))
+  return TrainPlan(config=config, run_dir=run_dir, checkpoint_dir=checkpoint_dir, resume_meta=meta)
+
+
+def _last_100_mean(metrics: dict[str, Any], key: str) -> float:
+  """The mean over the last 100 finished episodes (the paper's statistic): with 1000-step episodes most
+  chunks end none, and the latest iteration's few episodes are noise."""
+  from focops_jax.stats import last_episodes_mean
+
+  return last_episodes_mean(metrics[key], metrics["episodes_finished"])
+
+
+def train(args: TrainArgs) -> int:
+  import jax
+
+  from focops_jax import checkpoint, logging_sinks, metadata, outputs, plotting, provenance
+  from focops_jax.train import make_train, nonfinite_quantities
+
+  plan = train_plan(args)
+  config, run_dir = plan.config, plan.run_dir
+  trainer = make_train(config)
+  hparams = trainer.hparams()
+  env = trainer.env
+  threshold = float(hparams.cost_threshold)
+  outputs.write_json(os.path.join(run_dir, "config.json"), outputs.run_manifest(
+      config, {"cost_threshold": threshold, "threshold_is_discounted": bool(env.threshold_is_discounted)}))
+  provenance.record_run(run_dir, config, "train", args)
+  checkpoints = checkpoint.Checkpointer(plan.checkpoint_dir) if args.checkpoint_every > 0 else None
+  total = config.num_iterations
+  cost_key = "episode_discounted_cost" if env.threshold_is_discounted else "episode_cost"
+
+  run = runner.Run(checkpoints, train_identity(config), args.checkpoint_every)
+  history: list[dict[str, Any]] = []
+  done = 0
+  if plan.resume_meta is not None:
+    restored = run.restore(jax.eval_shape(trainer.init, None, hparams),
+                           log=lambda line: print(line, file=sys.stderr, flush=True))
+    state, done = restored.state, int(restored.meta["iteration"])
+    history.append(restored.history)
+    _warn_if_versions_differ(restored.meta)
+    print(f"resuming {run_dir} from its checkpoint at iteration {done} of {total}", flush=True)
+  else:
+    state = trainer.init(None, hparams)  # key from hparams.seed
+  chunk = runner.chunk_size(total, args.progress_every, args.checkpoint_every, done)
+  print(f"{config.algo} on {config.env}: {total} iterations x {config.batch_size} samples "
+        f"({config.num_envs} envs x {config.unroll_length} steps), device {metadata.device_name()}, "
+        f"b = {threshold:g} -> {run_dir}; return and cost: means of the last 100 finished episodes", flush=True)
+  sinks = logging_sinks.open_sinks(run_dir, logging_sinks.options_from(args), dataclasses.asdict(config),
+                                   history=outputs.concat_metrics(history) if history else None)
+  print(f"{'iter':>6} {'samples':>10} {'return':>10} {'cost':>9} {'nu':>7} {'kl':>8} {'epochs':>6} {'samples/s':>10}",
+        flush=True)
+  last = {"t": None, "samples": done * config.batch_size}
+
+  def on_chunk(c: runner.Chunk) -> bool:
+    """Progress line, metrics files and sinks; on a non-finite run, its report and a halt."""
+    now, samples = time.perf_counter(), int(c.metrics["samples"][-1])
+    if last["t"] is None:
+      rate, compile_note = float("nan"), f"  (first chunk incl. compile: {now - run.t0:.1f} s)"
+    else:
+      rate, compile_note = (samples - last["samples"]) / (now - last["t"]), ""
+    last.update(t=now, samples=samples)
+    mask = int(c.metrics["nonfinite"][-1])
+    if mask:
+      failed_at = int(jax.device_get(c.state.guard.failed_iteration))
+      sinks.write(c.metrics, upto=failed_at - c.start)
+      sinks.close(EXIT_NONFINITE)
+      _report_nonfinite(run_dir, run, c.history, failed_at, nonfinite_quantities(mask),
+                        c.saved if run.checkpoints is not None and c.saved > 0 else None)
+      return False
+    print(f"{c.done:>6} {samples:>10,} {_fmt(_last_100_mean(c.history, 'episode_return')):>10} "
+          f"{_fmt(_last_100_mean(c.history, cost_key)):>9} {float(c.metrics['nu'][-1]):>7.3f} "
+          f"{float(c.metrics['kl'][-1]):>8.4f} {float(c.metrics['epochs'][-1]):>6.1f} {_fmt(rate):>10}"
+          f"{compile_note}", flush=True)
+    outputs.write_metrics(run_dir, c.history)
+    sinks.write(c.metrics, rate)
+    return True
+
+  segment = run.drive(lambda s: trainer.run(s, hparams, num_iterations=chunk), state, total=total, chunk=chunk,
+                      first=done, history=history, on_chunk=on_chunk,
+                      snapshot=lambda done, metrics: (done, metrics, {"iteration": done}))
+  if segment.end == "halted":
+    return EXIT_NONFINITE
+  if segment.end == "stopped":
+    sinks.close(interrupt.EXIT_STOPPED)
+    where = (f"checkpoint {os.path.join(plan.checkpoint_dir, str(segment.done))}; --resume continues from it"
+             if run.checkpoints is not None else "no checkpoint (--checkpoint-every 0): a rerun starts over")
+    run.close()
+    print(f"focops train: stopped on a signal at iteration {segment.done} of {total}: {run_dir}/metrics.csv "
+          f"holds the iterations so far; {where}", file=sys.stderr, flush=True)
+    return interrupt.EXIT_STOPPED
+  all_metrics = segment.history
+  outputs.write_metrics(run_dir, all_metrics)  # a resumed run that had nothing left to do rewrites them too
+  wall = run.seconds()
+  ret, cost = _last_100_mean(all_metrics, "episode_return"), _last_100_mean(all_metrics, cost_key)
+  outputs.save_params(os.path.join(run_dir, "params.npz"), jax.device_get(trainer.policy_params(segment.state)))
+  if args.plot:
+    plotting.plot_learning_curves(all_metrics, os.path.join(run_dir, "curves.png"), threshold=threshold,
+                                  cost_key=cost_key, title=f"{config.algo} on {config.env}")
+  outputs.write_json(os.path.join(run_dir, "summary.json"), {
+      "wall_s": wall, "wall_s_all_segments": run.elapsed_s(wall),
+      "samples": int(all_metrics["samples"][-1]),
+      "final_return": ret, "final_cost": cost, "final_statistic": "mean of the last 100 finished episodes",
+      "cost_threshold": threshold, "device": metadata.device_name(),
+      "resumed_from_iteration": None if plan.resume_meta is None else int(plan.resume_meta["iteration"])})
+  run.close()
+  sinks.close()
+  stale_failure = os.path.join(run_dir, "failure.json")
+  if os.path.exists(stale_failure):  # from an earlier attempt that this one got past: kept, renamed
+    os.replace(stale_failure, os.path.join(run_dir, "failure-superseded.json"))
+  print(f"done in {wall:.1f} s: {run_dir}/metrics.csv, curves.png, params.npz", flush=True)
+  return 0
+
+
+def _report_nonfinite(run_dir: str, run: runner.Run, all_metrics: dict[str, Any], failed_at: int,
+                      quantities: list[str], last_checkpoint: int | None) -> None:
+  """Metrics up to the failing iteration, failure.json, a message on stderr; the last checkpoint stays."""
+  from focops_jax import outputs
+
+  upto = {name: values[:failed_at] for name, values in all_metrics.items()}
+  outputs.write_metrics(run_dir, upto)
+  directory = run.checkpoints.directory if run.checkpoints is not None else None
+  where = (f"last good checkpoint: {os.path.join(directory, str(last_checkpoint))} (iteration "
+           f"{last_checkpoint})" if last_checkpoint is not None else "no checkpoint was written before it")
+  outputs.write_json(os.path.join(run_dir, "failure.json"), {
+      "error": "nonfinite", "iteration": failed_at, "quantities": quantities,
+      "last_good_checkpoint_iteration": last_checkpoint,
+      "last_good_checkpoint": None if last_checkpoint is None else os.path.join(directory, str(last_checkpoint))})
+  run.close()
+  print(f"focops train: error: non-finite {', '.join(quantities)} at iteration {failed_at}: the run is frozen "
+        f"at iteration {failed_at - 1}'s state; {where}; metrics up to the failure in {run_dir}/metrics.csv, "
+        f"details in {run_dir}/failure.json", file=sys.stderr, flush=True)
+
+
+def _warn_if_versions_differ(meta: dict[str, Any]) -> None:
+  import jax
+
+  from focops_jax.metadata import versions
+
+  now = {"backend": jax.default_backend(), **versions()}
+  then = {"backend": meta.get("backend"), **meta.get("versions", {})}
+  changed = [f"{k} {then.get(k)} -> {now.get(k)}" for k in sorted(set(now) | set(then)) if then.get(k) != now.get(k)]
+  if changed:
+    print(f"warning: resuming under other software than the checkpoint was written with ({'; '.join(changed)}): "
+          "the run goes on, but need not be bit-identical to an uninterrupted one", file=sys.stderr, flush=True)
