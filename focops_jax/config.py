@@ -280,7 +280,7 @@ def is_circle_task(env: str) -> bool:
   return "circle" in env
 
 
-# One line per TrainConfig field: the `--help` text of its CLI flag (focops_jax/cli.py). The comments on the
+# One line per TrainConfig field: the `--help` text of its CLI flag (focops_jax/train_cli.py). The comments on the
 # fields above say why each default is what it is; these say what the field is.
 FIELD_HELP: dict[str, str] = {
     "env": "Task name (envs_mjx.names()).",

@@ -4,8 +4,9 @@
                        out_dir="runs/sweep")
 
 The grid is vmapped over its runs axis and stepped through in chunks of iterations (one compiled program
-for every chunk), so progress is printed and the tidy CSV rewritten between chunks. A grid that does not
-fit the device's memory is split into equal groups of runs (padded), which reuse the same program.
+for every chunk, driven by focops_jax/runner.py), so progress is printed and the tidy CSV rewritten between
+chunks. A grid that does not fit the device's memory is split into equal groups of runs (padded), which
+reuse the same program.
 
 With several devices (all of `jax.devices()` unless `num_devices` says fewer) the runs axis of each group is
 split over a 1-D mesh by `jax.shard_map`: every run stays on one device, each device steps its own slice of
@@ -35,8 +36,8 @@ import numpy as np
 
 from focops_jax import checkpoint, grid, interrupt, metadata, outputs, runner
 from focops_jax.config import TRACED_FIELDS, TrainConfig
-from focops_jax.sweep_files import hparam_rows, plot_sweep, write_summary, write_tidy_csv
 from focops_jax.stats import last_episodes_mean  # noqa: F401  (also imported from here)
+from focops_jax.sweep_files import hparam_rows, plot_sweep, write_summary, write_tidy_csv
 from focops_jax.train import make_train, nonfinite_quantities
 
 POLICIES_DIR = "policies"  # <out_dir>/policies/group_XXX.npz: the group's final policies, runs stacked
@@ -256,7 +257,7 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
       outputs.save_params(os.path.join(out_dir, POLICIES_DIR, f"{_group_key(g)}.npz"),
                           jax.device_get(jax.vmap(trainer.policy_params)(c.state)))
 
-  def snapshot(g: int, done: int, current: dict[str, np.ndarray]):
+  def snapshot(g: int, done: int, current: dict[str, np.ndarray]) -> tuple[int, dict[str, Any], dict[str, Any]]:
     """The checkpoint after `done` iterations of group `g`: every group's metrics so far."""
     history = {_group_key(i): m for i, m in enumerate(all_metrics + [current])}
     return g * num_iterations + done, history, {
@@ -339,8 +340,7 @@ def _group_key(group: int) -> str:
 
 
 def _concat_groups(groups: list[Mapping[str, np.ndarray]], num_real: int) -> dict[str, np.ndarray]:
-  merged = {k: np.concatenate([g[k] for g in groups], axis=0) for k in groups[0]}
-  return {k: v[:num_real] for k, v in merged.items()}
+  return {k: v[:num_real] for k, v in outputs.concat_metrics(groups).items()}  # the padding runs dropped
 
 
 def _spread(values: Sequence[float]) -> str:
