@@ -7,9 +7,9 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from focops_jax import distributions, lagrange
+from focops_jax import distributions
 from focops_jax.algos import first_order, surrogates
-from focops_jax.algos.base import ConstraintEstimate, UpdateFn
+from focops_jax.algos.base import UpdateFn, lagrangian_update
 from focops_jax.batch import Batch
 from focops_jax.config import HParams, TrainConfig
 from focops_jax.networks import Networks, Params
@@ -37,14 +37,11 @@ def policy_loss(policy_apply, params: Params, batch: Batch, lam: jax.Array, nu: 
 
 
 def make_update(cfg: TrainConfig, networks: Networks) -> UpdateFn:
-  def update(agent: AgentState, batch: Batch, constraint: ConstraintEstimate, hp: HParams,
-             lr_scale: jax.Array, key: jax.Array) -> tuple[AgentState, dict[str, jax.Array]]:
-    # nu once per iteration, before the epochs, from this batch's J_C-hat (Algorithm 2).
-    nu = lagrange.update_multiplier(agent.nu, constraint.cost_estimate, constraint.known,
-                                    hp.cost_threshold, hp.nu_lr, hp.nu_max)
+  # nu once per iteration, before the epochs, from this batch's J_C-hat (Algorithm 2): `lagrangian_update`.
+  def policy_step(agent: AgentState, batch: Batch, nu: jax.Array, hp: HParams, lr_scale: jax.Array,
+                  key: jax.Array) -> tuple[AgentState, dict[str, jax.Array]]:
     loss = lambda params, minibatch: policy_loss(networks.policy_apply, params, minibatch, hp.lam, nu, hp.eta)
-    agent, metrics = first_order.minibatch_epochs(agent, batch, key, cfg=cfg, networks=networks, hp=hp,
-                                                  lr_scale=lr_scale, policy_loss=loss, kl_limit=hp.delta)
-    return agent.replace(nu=nu), {"nu": nu, **metrics}
+    return first_order.minibatch_epochs(agent, batch, key, cfg=cfg, networks=networks, hp=hp,
+                                        lr_scale=lr_scale, policy_loss=loss, kl_limit=hp.delta)
 
-  return update
+  return lagrangian_update(policy_step)

@@ -14,9 +14,8 @@ from __future__ import annotations
 
 import jax
 
-from focops_jax import lagrange
 from focops_jax.algos import ppo
-from focops_jax.algos.base import ConstraintEstimate, UpdateFn
+from focops_jax.algos.base import UpdateFn, lagrangian_update
 from focops_jax.batch import Batch
 from focops_jax.config import HParams, TrainConfig
 from focops_jax.networks import Networks
@@ -24,11 +23,8 @@ from focops_jax.state import AgentState
 
 
 def make_update(cfg: TrainConfig, networks: Networks) -> UpdateFn:
-  def update(agent: AgentState, batch: Batch, constraint: ConstraintEstimate, hp: HParams,
-             lr_scale: jax.Array, key: jax.Array) -> tuple[AgentState, dict[str, jax.Array]]:
-    nu = lagrange.update_multiplier(agent.nu, constraint.cost_estimate, constraint.known,
-                                    hp.cost_threshold, hp.nu_lr, hp.nu_max)
-    agent, metrics = ppo.clipped_update(agent, batch, key, nu, cfg=cfg, networks=networks, hp=hp, lr_scale=lr_scale)
-    return agent.replace(nu=nu), {"nu": nu, **metrics}
+  def policy_step(agent: AgentState, batch: Batch, nu: jax.Array, hp: HParams, lr_scale: jax.Array,
+                  key: jax.Array) -> tuple[AgentState, dict[str, jax.Array]]:
+    return ppo.clipped_update(agent, batch, key, nu, cfg=cfg, networks=networks, hp=hp, lr_scale=lr_scale)
 
-  return update
+  return lagrangian_update(policy_step)

@@ -18,9 +18,9 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from focops_jax import lagrange, second_order
+from focops_jax import second_order
 from focops_jax.algos import surrogates, trust_region
-from focops_jax.algos.base import ConstraintEstimate, UpdateFn
+from focops_jax.algos.base import UpdateFn, lagrangian_update
 from focops_jax.batch import Batch
 from focops_jax.config import HParams, TrainConfig
 from focops_jax.networks import Networks
@@ -28,11 +28,9 @@ from focops_jax.state import AgentState
 
 
 def make_update(cfg: TrainConfig, networks: Networks) -> UpdateFn:
-  def update(agent: AgentState, batch: Batch, constraint: ConstraintEstimate, hp: HParams,
-             lr_scale: jax.Array, key: jax.Array) -> tuple[AgentState, dict[str, jax.Array]]:
+  def policy_step(agent: AgentState, batch: Batch, nu: jax.Array, hp: HParams, lr_scale: jax.Array,
+                  key: jax.Array) -> tuple[AgentState, dict[str, jax.Array]]:
     del key  # no minibatches
-    nu = lagrange.update_multiplier(agent.nu, constraint.cost_estimate, constraint.known,
-                                    hp.cost_threshold, hp.nu_lr, hp.nu_max)
     policy = trust_region.flat_policy(networks, agent, batch)
     surrogate = policy.surrogate(surrogates.lagrangian_advantages(batch, nu))  # Eq. (31)
     surrogate_before, gradient = jax.value_and_grad(surrogate)(policy.params)
@@ -46,8 +44,8 @@ def make_update(cfg: TrainConfig, networks: Networks) -> UpdateFn:
 
     agent, step, search_metrics = trust_region.line_search_step(agent, policy, full_step, accept, hp, cfg)
     agent, critic_metrics = trust_region.train_critics(agent, networks, batch, hp, lr_scale, cfg)
-    metrics = {"nu": nu, "epochs": jnp.ones((), jnp.int32), "policy_loss": -surrogate(policy.params + step),
+    metrics = {"epochs": jnp.ones((), jnp.int32), "policy_loss": -surrogate(policy.params + step),
                "policy_grad_norm": jnp.linalg.norm(gradient), **search_metrics, **critic_metrics}
-    return agent.replace(nu=nu), metrics
+    return agent, metrics
 
-  return update
+  return lagrangian_update(policy_step)
