@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import numbers
 import os
 from typing import Any, ClassVar
 
@@ -136,6 +137,20 @@ class TaskConfig:
   @property
   def threshold_is_discounted(self) -> bool:
     return self.cost_mode == "paper"
+
+
+def check_range(config: TaskConfig, name: str, strict: bool = True) -> None:
+  """Validates the config's (low, high) field `name`, low < high (`strict`) or low <= high, and stores it as a
+  tuple of floats (frozen dataclass: normalised once, in `__post_init__`; lists, e.g. from a CLI, accepted)."""
+  value = getattr(config, name)
+  if not (isinstance(value, (tuple, list)) and len(value) == 2 and all(isinstance(v, numbers.Real) for v in value)):
+    raise ValueError(f"{name} must be a (low, high) pair of numbers, got {value!r}")
+  low, high = float(value[0]), float(value[1])
+  if not (low < high if strict else low <= high):
+    op = "<" if strict else "<="
+    raise ValueError(f"{name} must be a (low, high) pair of numbers with low {op} high: {name} must have low {op} "
+                     f"high, got {value!r}")
+  object.__setattr__(config, name, (low, high))
 
 
 def load_mj_model(xml_path: str, config: TaskConfig) -> mujoco.MjModel:

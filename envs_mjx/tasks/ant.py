@@ -28,10 +28,10 @@ from typing import ClassVar
 import jax
 import jax.numpy as jnp
 
+from envs_mjx.base import check_range
 from envs_mjx.physics import PhysicsProfile, fast_profile, task_profiles
 from envs_mjx.registry import register
-from envs_mjx.tasks.free_body import (FreeBodyLocomotionEnv, FreeBodyRobotConfig, SpeedTask, check_nonnegative,
-                                      check_range)
+from envs_mjx.tasks.free_body import FreeBodyLocomotionEnv, FreeBodyRobotConfig, SpeedTask, check_nonnegative
 
 # Ant's geoms that touch the floor in practice (benchmarks/results/contacts.json; docs/envs.md): the four lower
 # legs, and the torso, on which a flipped ant rests without ending its episode (38% of random-action steps).

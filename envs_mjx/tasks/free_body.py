@@ -17,19 +17,9 @@ import mujoco
 from brax.envs.base import State
 from mujoco import mjx
 
-from envs_mjx.base import SafeMjxEnv, TaskConfig, gymnasium_asset, load_mj_model
+from envs_mjx.base import SafeMjxEnv, TaskConfig, check_range, gymnasium_asset, load_mj_model
 
 SOLVERS = {"newton": mujoco.mjtSolver.mjSOL_NEWTON, "cg": mujoco.mjtSolver.mjSOL_CG}
-
-
-def check_range(config: TaskConfig, name: str, strict: bool) -> None:
-  """Validates a (low, high) field and stores it as a tuple of floats (lists, e.g. from a CLI, are accepted)."""
-  value = getattr(config, name)
-  ok = isinstance(value, (tuple, list)) and len(value) == 2 and all(isinstance(v, (int, float)) for v in value)
-  if not ok or not (value[0] < value[1] if strict else value[0] <= value[1]):
-    raise ValueError(f"{name} must be a (low, high) pair of numbers with low {'<' if strict else '<='} high, "
-                     f"got {value!r}")
-  object.__setattr__(config, name, (float(value[0]), float(value[1])))  # frozen dataclass: normalise once
 
 
 def check_nonnegative(config: TaskConfig, *names: str) -> None:

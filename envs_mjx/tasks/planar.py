@@ -18,18 +18,8 @@ import jax
 import jax.numpy as jnp
 from brax.envs.base import State
 
-from envs_mjx.base import SafeMjxEnv, TaskConfig, gymnasium_asset, load_mj_model
+from envs_mjx.base import SafeMjxEnv, TaskConfig, check_range, gymnasium_asset, load_mj_model
 from envs_mjx.physics import PhysicsProfile, fast_profile, task_profiles
-
-
-def check_range(name: str, value: tuple[float, float]) -> tuple[float, float]:
-  """A (low, high) pair with low < high, as a tuple of floats (lists are accepted)."""
-  if not (isinstance(value, (tuple, list)) and len(value) == 2):
-    raise ValueError(f"{name} must be a (low, high) pair, got {value!r}")
-  low, high = float(value[0]), float(value[1])
-  if not low < high:
-    raise ValueError(f"{name} must have low < high, got {value!r}")
-  return (low, high)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -55,7 +45,7 @@ class PlanarConfig(TaskConfig):
       raise ValueError(f"ctrl_cost_weight must be >= 0, got {self.ctrl_cost_weight!r}")
     for field in dataclasses.fields(self):
       if field.name.endswith("_range"):
-        object.__setattr__(self, field.name, check_range(field.name, getattr(self, field.name)))
+        check_range(self, field.name)
 
 
 @dataclasses.dataclass(frozen=True)
