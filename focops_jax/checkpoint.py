@@ -23,7 +23,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import logging
-import math
 import os
 import shutil
 import time
@@ -33,6 +32,7 @@ import jax
 import numpy as np
 
 from focops_jax.metadata import versions
+from focops_jax.outputs import jsonable
 
 # Bump when what a checkpoint holds or how it is laid out changes; older checkpoints are then refused.
 FORMAT_VERSION = 1
@@ -86,21 +86,6 @@ def elapsed_s(earlier_s: float | None, seconds: float) -> float | None:
   a fresh run, None where the checkpoint predates that field, which leaves the total unknown) plus this
   process's `seconds`."""
   return None if earlier_s is None else earlier_s + seconds
-
-
-def jsonable(value: Any) -> Any:
-  """Config values as JSON that compares equal after a round trip: inf/nan as strings, tuples as lists."""
-  if dataclasses.is_dataclass(value) and not isinstance(value, type):
-    return {f.name: jsonable(getattr(value, f.name)) for f in dataclasses.fields(value)}
-  if isinstance(value, Mapping):
-    return {str(k): jsonable(v) for k, v in value.items()}
-  if isinstance(value, (tuple, list)):
-    return [jsonable(v) for v in value]
-  if isinstance(value, np.generic):
-    return jsonable(value.item())
-  if isinstance(value, float) and not math.isfinite(value):
-    return str(value)
-  return value
 
 
 def _is_key(leaf: Any) -> bool:

@@ -17,13 +17,25 @@ import numpy as np
 from focops_jax.metadata import device_name, git_commit, versions, write_atomic
 
 
-def _jsonable(value: Any) -> Any:
-  if isinstance(value, float) and not math.isfinite(value):
-    return str(value)  # JSON has no inf/nan; "inf" reads back through float()
+def jsonable(value: Any, *, mappings: bool = True) -> Any:
+  """`value` as JSON that compares equal after a round trip: inf/nan as strings ("inf" reads back through
+  float(); JSON has neither), tuples as lists, numpy scalars as Python numbers, dataclasses as dicts of their
+  fields, mapping keys as strings (checkpoint identities and metadata, provenance.json).
+
+  `mappings=False` leaves every mapping as it is, contents included: `write_json`'s documents and the config
+  fields of `run_manifest`, whose nested numbers json.dumps writes as NaN / Infinity (metrics.json's NaN
+  columns, summary.json's NaN statistics, sweep.json's axes), which Python's json reads back as floats.
+  """
+  if dataclasses.is_dataclass(value) and not isinstance(value, type):
+    return {f.name: jsonable(getattr(value, f.name), mappings=mappings) for f in dataclasses.fields(value)}
+  if isinstance(value, Mapping):
+    return {str(k): jsonable(v, mappings=mappings) for k, v in value.items()} if mappings else value
   if isinstance(value, (tuple, list)):
-    return [_jsonable(v) for v in value]
+    return [jsonable(v, mappings=mappings) for v in value]
   if isinstance(value, np.generic):
-    return _jsonable(value.item())
+    return jsonable(value.item(), mappings=mappings)
+  if isinstance(value, float) and not math.isfinite(value):
+    return str(value)
   return value
 
 
@@ -31,7 +43,7 @@ def run_manifest(config: Any, extra: Mapping[str, Any] | None = None) -> dict[st
   """What a run directory must say about itself: resolved config, versions, commit, device."""
   fields = dataclasses.asdict(config) if dataclasses.is_dataclass(config) else dict(config)
   manifest = {
-      "config": {k: _jsonable(v) for k, v in fields.items()},
+      "config": {k: jsonable(v, mappings=False) for k, v in fields.items()},
       "versions": versions(),
       "python": platform.python_version(),
       "commit": git_commit(),
@@ -59,7 +71,7 @@ def physics_profile(fields: Mapping[str, Any]) -> dict[str, Any] | None:
 
 
 def write_json(path: str, doc: Any) -> None:
-  write_atomic(path, json.dumps(_jsonable(doc), indent=1) + "\n")
+  write_atomic(path, json.dumps(jsonable(doc, mappings=False), indent=1) + "\n")
 
 
 def metrics_table(metrics: Mapping[str, Any]) -> tuple[list[str], np.ndarray]:

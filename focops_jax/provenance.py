@@ -94,16 +94,7 @@ def record_run(run_dir: str, config: TrainConfig, command: str, args: Any,
         attempts = list(json.load(f).get("attempts", []))
     except (OSError, ValueError, AttributeError):
       attempts = []  # unreadable: this attempt starts the record again
-  doc = {"config": _jsonable(dataclasses.asdict(config)), "attempts": attempts + [_jsonable(attempt)]}
+  doc = {"config": outputs.jsonable(dataclasses.asdict(config)), "attempts": attempts + [outputs.jsonable(attempt)]}
   write_atomic(os.path.join(run_dir, CONFIG_TOML), presets.dump_toml(config, attempt["preset"]))
   outputs.write_json(path, doc)
   return doc
-
-
-def _jsonable(tree: Any) -> Any:
-  """Nested dicts and lists with inf/nan as strings (JSON has neither), as outputs.write_json writes them."""
-  if isinstance(tree, dict):
-    return {str(k): _jsonable(v) for k, v in tree.items()}
-  if isinstance(tree, (list, tuple)):
-    return [_jsonable(v) for v in tree]
-  return outputs._jsonable(tree)
