@@ -27,9 +27,10 @@ __all__ = ["COMMANDS", "EXIT_BAD_INPUT", "EXIT_NONFINITE", "SweepArgs", "TrainAr
            "config_from_args", "main", "sweep", "sweep_out_dir", "sweep_plan", "train", "train_identity",
            "train_plan", "validate_sweep"]
 
-COMMANDS = {"train": (TrainArgs, train, train_plan), "sweep": (SweepArgs, sweep, validate_sweep),
-            "eval": (policy_cli.EvalArgs, policy_cli.evaluate_command, policy_cli.eval_plan),
-            "export": (policy_cli.ExportArgs, policy_cli.export_command, policy_cli.export_plan)}
+# name -> (flags, plan: flags -> everything checked and resolved once, command: plan -> exit code)
+COMMANDS = {"train": (TrainArgs, train_plan, train), "sweep": (SweepArgs, validate_sweep, sweep),
+            "eval": (policy_cli.EvalArgs, policy_cli.eval_plan, policy_cli.evaluate_command),
+            "export": (policy_cli.ExportArgs, policy_cli.export_plan, policy_cli.export_command)}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -42,18 +43,18 @@ def main(argv: list[str] | None = None) -> int:
       return plugins.run(registered[argv[0]], argv[1:])
     print(f"usage: focops {{{','.join([*COMMANDS, *registered])}}} [--help]", file=sys.stderr)
     return 2
-  args_class, command, validate = COMMANDS[argv[0]]
+  args_class, make_plan, command = COMMANDS[argv[0]]
   args = tyro.cli(args_class, args=argv[1:], prog=f"focops {argv[0]}")
   try:
-    validate(args)  # before any compile: a clear message naming the field or flag, no traceback
+    plan = make_plan(args)  # once, before any compile: a clear message naming the field or flag, no traceback
   except ValueError as error:
     print(f"focops {argv[0]}: error: {error}", file=sys.stderr)
     return EXIT_BAD_INPUT
   compile_cache.enable()  # a rerun or a --resume of the same settings loads its programs instead of compiling
   if command in (train, sweep):  # their loops check for a stop between chunks; eval and export do not
     with interrupt.graceful():
-      return command(args)
-  return command(args)
+      return command(plan)
+  return command(plan)
 
 
 if __name__ == "__main__":

@@ -89,30 +89,6 @@ def _prefer_headless_gl() -> None:
     os.environ.setdefault("MUJOCO_GL", "egl")
 
 
-class _CheckedPlan:
-  """The plan last made, for the args object it was made from. `cli.main` calls a command's plan function
-  first, as the check of its flags before anything compiles, then the command with the same args object; the
-  command takes that plan instead of making it again (a second `make_train`: the MJX env and networks built
-  twice). Taken once: a later call, or one with other args, makes its own."""
-
-  def __init__(self):
-    self._args: Any = None
-    self._plan: Any = None
-
-  def keep(self, args: Any, plan: Any) -> Any:
-    self._args, self._plan = args, plan
-    return plan
-
-  def take(self, args: Any, make: Any) -> Any:
-    held_args, plan = self._args, self._plan
-    self._args = self._plan = None
-    return plan if held_args is args else make(args)
-
-
-_checked_eval = _CheckedPlan()
-_checked_export = _CheckedPlan()
-
-
 def eval_plan(args: EvalArgs) -> EvalPlan:
   """Every flag, the run and (as asked) Gymnasium and OpenGL, checked before anything compiles."""
   if args.video:
@@ -146,8 +122,7 @@ def eval_plan(args: EvalArgs) -> EvalPlan:
       raise ValueError(f"--video: {error}") from None
   out = _writable_file(args.out or os.path.join(saved.run_dir, "eval.json"), "--out", (".json",))
   threshold = float(trainer.hparams().cost_threshold)
-  return _checked_eval.keep(args, EvalPlan(args=args, saved=saved, trainer=trainer, seeds=seeds, out=out,
-                                          threshold=threshold, video=settings))
+  return EvalPlan(args=args, saved=saved, trainer=trainer, seeds=seeds, out=out, threshold=threshold, video=settings)
 
 
 def _number(x: float) -> str:
@@ -195,11 +170,10 @@ def _overlay(trace: dict[str, Any], threshold: float, discounted: bool, gamma: f
   return text
 
 
-def evaluate_command(args: EvalArgs) -> int:
+def evaluate_command(plan: EvalPlan) -> int:
   from focops_jax import evaluate, export, gym_backend, metadata, outputs
 
-  plan = _checked_eval.take(args, eval_plan)  # the plan cli.main's check made, else a new one
-  saved, trainer, config = plan.saved, plan.trainer, plan.saved.config
+  args, saved, trainer, config = plan.args, plan.saved, plan.trainer, plan.saved.config
   env = trainer.env
   discounted = bool(env.threshold_is_discounted)
   unit = f"discounted episode cost (gamma {env.cost_discount:g})" if discounted else "undiscounted episode cost"
@@ -274,7 +248,13 @@ class ExportArgs:
   """The .npz to write."""
 
 
-def export_plan(args: ExportArgs) -> tuple[Any, str]:
+@dataclasses.dataclass(frozen=True)
+class ExportPlan:
+  saved: Any  # saved_policy.SavedPolicy
+  out: str
+
+
+def export_plan(args: ExportArgs) -> ExportPlan:
   """The output path and the saved policy, checked against the networks its config builds."""
   from focops_jax import saved_policy
   from focops_jax.train import make_train
@@ -282,13 +262,13 @@ def export_plan(args: ExportArgs) -> tuple[Any, str]:
   out = _writable_file(args.out, "OUT", (".npz",))
   saved = saved_policy.load_saved_policy(args.run, "RUN")
   saved_policy.check_fits(saved, make_train(saved.config).networks)
-  return _checked_export.keep(args, (saved, out))
+  return ExportPlan(saved=saved, out=out)
 
 
-def export_command(args: ExportArgs) -> int:
+def export_command(plan: ExportPlan) -> int:
   from focops_jax import export
 
-  saved, out = _checked_export.take(args, export_plan)  # the plan cli.main's check made, else a new one
+  saved, out = plan.saved, plan.out
   policy = export.numpy_policy_from_saved(saved)
   export.write_policy(out, policy, env=saved.config.env, algo=saved.config.algo, source=saved.describe())
   print(f"{saved.config.algo} policy for {saved.config.env} from {saved.describe()}: obs {policy.observation_size}, "

@@ -128,7 +128,18 @@ def sweep_out_dir(args: SweepArgs, config: TrainConfig) -> str:
   return args.out or os.path.join("runs", f"sweep-{config.env}-{config.algo}")
 
 
-def validate_sweep(args: SweepArgs) -> None:
+@dataclasses.dataclass(frozen=True)
+class SweepPlan:
+  """What `focops sweep` runs, checked once (`validate_sweep`) before anything compiles."""
+
+  args: SweepArgs
+  config: TrainConfig
+  axes: dict[str, tuple[float, ...]]
+  seeds: tuple[int, ...]
+  out: str
+
+
+def validate_sweep(args: SweepArgs) -> SweepPlan:
   """The flags (`sweep_plan`), the output folder and (with --resume) the checkpoint, before any compile."""
   from focops_jax.sweep import sweep_identity
   from focops_jax import checkpoint, logging_sinks
@@ -150,15 +161,14 @@ def validate_sweep(args: SweepArgs) -> None:
   if meta is not None and args.runs_per_group is not None and args.runs_per_group != meta["runs_per_group"]:
     raise ValueError(f"--runs-per-group: the checkpointed sweep ran {meta['runs_per_group']} runs per group; "
                      f"resume it with that (or leave the flag out), not {args.runs_per_group}")
+  return SweepPlan(args=args, config=config, axes=axes, seeds=seeds, out=sweep_out_dir(args, config))
 
 
-def sweep(args: SweepArgs) -> int:
+def sweep(plan: SweepPlan) -> int:
   from focops_jax.sweep import point_label, run_sweep
   from focops_jax import logging_sinks, provenance
 
-  validate_sweep(args)
-  config, axes, seeds = sweep_plan(args)
-  out = sweep_out_dir(args, config)
+  args, config, axes, seeds, out = plan.args, plan.config, plan.axes, plan.seeds, plan.out
   provenance.record_run(out, config, "sweep", args)
   try:
     result = run_sweep(config, axes, seeds, out_dir=out, progress_every=args.progress_every,

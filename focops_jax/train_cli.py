@@ -85,6 +85,9 @@ def config_from_args(args: TrainArgs) -> TrainConfig:
 
 @dataclasses.dataclass(frozen=True)
 class TrainPlan:
+  """What `focops train` runs, checked once (`train_plan`) before anything compiles."""
+
+  args: "TrainArgs"
   config: TrainConfig
   run_dir: str
   checkpoint_dir: str
@@ -112,7 +115,7 @@ def train_plan(args: TrainArgs) -> TrainPlan:
   run_dir = checkpoint.ensure_writable_dir(run_dir, "--out")
   checkpoint_dir = os.path.join(run_dir, "checkpoints")
   meta = checkpoint.check_run_folder(checkpoint_dir, resume=args.resume, expected=train_identity(config))
-  return TrainPlan(config=config, run_dir=run_dir, checkpoint_dir=checkpoint_dir, resume_meta=meta)
+  return TrainPlan(args=args, config=config, run_dir=run_dir, checkpoint_dir=checkpoint_dir, resume_meta=meta)
 
 
 def _last_100_mean(metrics: dict[str, Any], key: str) -> float:
@@ -123,14 +126,13 @@ def _last_100_mean(metrics: dict[str, Any], key: str) -> float:
   return last_episodes_mean(metrics[key], metrics["episodes_finished"])
 
 
-def train(args: TrainArgs) -> int:
+def train(plan: TrainPlan) -> int:
   import jax
 
   from focops_jax import checkpoint, logging_sinks, metadata, outputs, plotting, provenance
   from focops_jax.train import make_train, nonfinite_quantities
 
-  plan = train_plan(args)
-  config, run_dir = plan.config, plan.run_dir
+  args, config, run_dir = plan.args, plan.config, plan.run_dir
   trainer = make_train(config)
   hparams = trainer.hparams()
   env = trainer.env
