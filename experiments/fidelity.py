@@ -38,6 +38,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from focops_jax.config import cost_statistic
 from focops_jax.stats import format_interval
 
 TOLERANCE = 0.05
@@ -111,7 +112,7 @@ def gate(fast: dict[str, Any], gym: dict[str, Any], tolerance: float = TOLERANCE
   from focops_jax import evaluate
 
   threshold, discounted = fast["threshold"], fast["discounted"]
-  cost_key = "discounted_cost" if discounted else "cost"
+  cost_key = cost_statistic(discounted)
   out: dict[str, Any] = {"threshold": threshold, "cost_key": cost_key, "tolerance": tolerance, "modes": {}}
   for mode in evaluate.MODES:
     summary = lambda played, backend: evaluate.summarize(_pooled(played["runs"], backend, mode), threshold,

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from focops_jax.config import cost_statistic
 from focops_jax.stats import bootstrap_mean_ci
 
 
@@ -94,7 +95,7 @@ def read_sweep(folder: str) -> SweepRuns:
   discounted = bool(envs.make_env(config["env"]).threshold_is_discounted)  # J_C-hat's unit, as training's
   threshold = float(rows[0]["cost_threshold"])
   return SweepRuns(folder=folder, points=points, metrics=metrics, threshold=threshold,
-                   cost_key="episode_discounted_cost" if discounted else "episode_cost")
+                   cost_key=cost_statistic(discounted, "episode_"))
 
 
 # ---- statistics shared by the builders ----

@@ -4,6 +4,9 @@
 and so need a recompile; its *traced* fields (`TRACED_FIELDS`) become `HParams`, a pytree of scalars that
 the compiled program takes as an argument, so a grid of them can be `jax.vmap`-ed in one compile.
 
+Each field is declared once, in `TrainConfig`: its type, default, range rule (focops_jax/field_rules.py),
+`--help` text and whether it is traced; `HParams`, `TRACED_FIELDS`, `FIELD_HELP` and the checks derive from it.
+
 Defaults are Table 3 of the supplement's FOCOPS column for the speed-limit tasks; `paper_config(env,
 algo=...)` applies each algorithm's Table 3 column (`ALGORITHM_SETTINGS`) and G.2.2 for the circle tasks.
 Where the original code (github.com/ymzhang01/focops) and the paper disagree, the choice is a field and its
@@ -13,44 +16,19 @@ comment says which default we take and why.
 from __future__ import annotations
 
 import dataclasses
-import math
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 from flax import struct
 
+from focops_jax.field_rules import (BOOL, CLOSED_UNIT, FINITE, FINITE_NON_NEGATIVE, FINITE_POSITIVE, NON_NEGATIVE,
+                                    OPEN_UNIT, POSITIVE, POSITIVE_INT, SEED, SIZES, UNIT, Rule, check, one_of,
+                                    or_none, real, unknown_name)
+
 NETWORK_INITS = ("original", "orthogonal")
 JC_ESTIMATORS = ("finished_episodes", "discounted_steps")
 VALUE_LOSSES = ("mse", "half_mse")
-
-
-class HParams(struct.PyTreeNode):
-  """Traced hyper-parameters: float32 scalars, except `seed` (int32). Build with `TrainConfig.hparams()`."""
-
-  gamma: jax.Array
-  gae_lambda: jax.Array
-  cost_gae_lambda: jax.Array
-  lam: jax.Array             # temperature lambda of Eq. (7)
-  delta: jax.Array           # trust-region bound: early stop when the batch-mean KL exceeds it
-  eta: jax.Array             # per-sample gate: a sample's policy gradient counts only while its KL <= eta
-  nu_init: jax.Array
-  nu_max: jax.Array          # may be inf
-  nu_lr: jax.Array           # alpha_nu; never annealed
-  policy_lr: jax.Array
-  value_lr: jax.Array        # both critics
-  l2_coef: jax.Array         # on all critic parameters, inside the loss
-  max_grad_norm: jax.Array   # policy gradient global-norm clip; inf disables
-  init_log_std: jax.Array
-  cost_threshold: jax.Array  # b
-  clip_ratio: jax.Array      # PPO / PPO-L: epsilon of Eq. (27)
-  cg_damping: jax.Array      # TRPO-L / CPO: H + damping * I in conjugate gradient
-  backtrack_coeff: jax.Array  # TRPO-L / CPO: line-search step ratio
-  cost_horizon: jax.Array    # CPO: J_C's gradient = cost_horizon * grad mean(ratio * raw centred A_C)
-  seed: jax.Array
-
-
-TRACED_FIELDS = tuple(field.name for field in dataclasses.fields(HParams))
 
 # TrainConfig fields added after runs were first recorded, with the value the code before them ran. A run's
 # identity (what a resume or a study's "already ran" check compares) leaves them out at that value, so the
@@ -58,34 +36,55 @@ TRACED_FIELDS = tuple(field.name for field in dataclasses.fields(HParams))
 LATER_FIELDS: dict[str, Any] = {"physics": "gym", "jc_estimator": "finished_episodes", "reset_each_iteration": False}
 
 
+def _field(default: Any, rule: Rule | None, help: str, *, traced: bool = False) -> Any:
+  """A TrainConfig field: its default, its range rule (None: checked in `__post_init__`), its one-line
+  `--help` text (what the field is; the comment above it says why the default is what it is), traced or not."""
+  return dataclasses.field(default=default, metadata={"check": rule, "help": help, "traced": traced})
+
+
+def _traced(default: Any, rule: Rule | None, help: str) -> Any:
+  """A traced field: an `HParams` leaf, float32 (int32 for an int field), varied without a recompile."""
+  return _field(default, rule, help, traced=True)
+
+
 @dataclasses.dataclass(frozen=True)
 class TrainConfig:
-  env: str
-  algo: str = "focops"
+  env: str = _field(dataclasses.MISSING, None, "Task name (envs_mjx.names()).")
+  algo: str = _field("focops", None, "focops, ppo, ppo_lagrangian (ppo-lag), trpo_lagrangian (trpo-lag) or cpo.")
 
   # ---- static: shapes and program structure ----
-  total_samples: int = 1_000_000
+  total_samples: int = _field(1_000_000, POSITIVE_INT,
+      "Env steps over the whole run (iterations = total_samples // (num_envs * unroll_length)).")
   # 32 x 64 = 2048 = Table 3's batch. 32 envs keep a GPU busier than the original's single env while the
   # 64-step unroll still spans many env steps per episode segment; GAE bootstraps at the unroll end, as the
   # original does at its batch end.
-  num_envs: int = 32
-  unroll_length: int = 64
-  minibatch_size: int = 64
-  num_epochs: int = 10
-  hidden_sizes: tuple[int, ...] = (64, 64)
-  obs_clip: float = 5.0          # original RunningStats(clip=5)
-  obs_std_floor: float = 1e-2    # original: std = max(std, 1e-2)
+  num_envs: int = _field(32, POSITIVE_INT,
+      "Parallel envs per run; batch N = num_envs * unroll_length (Table 3: 2048).")
+  unroll_length: int = _field(64, POSITIVE_INT, "Steps each env takes per iteration before the update.")
+  minibatch_size: int = _field(64, POSITIVE_INT,
+      "Samples per minibatch of the first-order epochs (Table 3: 64); must divide the batch.")
+  num_epochs: int = _field(10, POSITIVE_INT,
+      "Passes over the batch per iteration, first-order algorithms (Table 3: 10).")
+  hidden_sizes: tuple[int, ...] = _field((64, 64), SIZES,
+      "Hidden layer widths of the policy and both critics (tanh), e.g. 64 64.")
+  obs_clip: float = _field(5.0, POSITIVE, "Normalised observations are clipped to +-obs_clip (original code: 5).")
+  obs_std_floor: float = _field(1e-2, POSITIVE,
+      "Lower bound on the running std used to normalise observations (original: 1e-2).")
   # "original": torch's nn.Linear default init with the policy-mean and value-head weights x0.1 and their
   # biases 0, as the original models.py; "orthogonal": PPO-style (sqrt 2 hidden, 0.01 mean, 1.0 value head).
-  network_init: str = "original"
+  network_init: str = _field("original", one_of(NETWORK_INITS),
+      "original (torch Linear default, heads x0.1) or orthogonal (PPO-style).")
   # "mse": mean((V - target)^2), the original code's nn.MSELoss; "half_mse": Algorithm 2's 1/2 factor.
   # The original's loss is the default because l2_coef's default comes from the same code.
-  value_loss: str = "mse"
+  value_loss: str = _field("mse", one_of(VALUE_LOSSES),
+      "mse (original code's nn.MSELoss) or half_mse (Algorithm 2's 1/2 factor).")
   # True: a time-out bootstraps from V(final_obs) (the time limit is not part of the state, so cutting the
   # return there makes the value target non-Markov). The original code treats Gym's time-out `done` as
   # terminal (V = 0); set False to reproduce that.
-  bootstrap_on_truncation: bool = True
-  anneal_lr: bool = True         # policy and value lrs linearly to 0 over `num_iterations` (G.1.2)
+  bootstrap_on_truncation: bool = _field(True, BOOL,
+      "A time-out bootstraps from V(final obs); False = terminal, as the original code.")
+  anneal_lr: bool = _field(True, BOOL,
+      "Anneal the policy and critic learning rates linearly to 0 (G.1.2); nu's step is never annealed.")
   # True: each env's first episode gets a time limit shortened by a uniform random number of steps, and is
   # left out of the episode statistics and J_C-hat (`SafeEpisodeWrapper.stagger`). The envs otherwise
   # reset together, and on tasks that seldom terminate (HalfCheetah, Swimmer) all 32 reach the time limit
@@ -94,11 +93,14 @@ class TrainConfig:
   # On by default since the comparison in results/README.md (halfcheetah-speed, swimmer-speed): staggered,
   # FOCOPS and CPO end at or under b, where with synchronised time-outs they end 15-20% over it.
   # False: the envs reset together and every episode counts.
-  stagger_episodes: bool = True
+  stagger_episodes: bool = _field(True, BOOL,
+      "Shorten each env's first episode by a random number of steps (docs/focops.md).")
   # The task's physics profile (envs_mjx/physics.py, docs/envs.md): "gym" simulates Gymnasium's model,
   # "fast" brax-like settings where the fidelity gate of docs/envs.md passed, "candidate" the proposed cheaper
   # model, passed or not (to rerun the gate's evidence). Static: another model.
-  physics: str = "gym"
+  physics: str = _field("gym", None,
+      "gym (Gymnasium's model), fast (Euler, Newton 2, floor contacts only, where it keeps the task) or "
+      "candidate (that model on every task, kept or not; docs/envs.md).")
   # How J_C-hat, the discounted episode cost that moves nu (and CPO's constraint), is estimated from a batch
   # (docs/focops.md, "J_C-hat"). "finished_episodes": the mean over the episodes that ended in the batch, as
   # the original; with envs that run on across iterations those episodes were played by the policies of the
@@ -107,119 +109,94 @@ class TrainConfig:
   # of the batch, each cost weighted by gamma_C^t of its time t in its episode, normalised to an episode (no
   # lag from old policies' actions, and one estimate per batch). Runs recorded before the field used
   # finished_episodes (LATER_FIELDS).
-  jc_estimator: str = "discounted_steps"
+  jc_estimator: str = _field("discounted_steps", one_of(JC_ESTIMATORS),
+      "J_C-hat from discounted_steps (every step, the default) or finished_episodes (the original's).")
   # True: every env is reset at the start of each iteration, so each batch is collected from fresh episodes
   # by the current policy alone, as the original's collection (with num_envs=1, unroll_length=2048: exactly
   # it); episodes the batch end cuts are not counted. stagger_episodes has no effect then.
-  reset_each_iteration: bool = False
+  reset_each_iteration: bool = _field(False, BOOL,
+      "Reset every env at each iteration's start (the original's collection; docs/focops.md).")
   # Discount of the cost critic and of the constraint (gamma_C of Table 3). None: the env's own
   # `cost_discount`. Set, and `make_train` builds the env with this `cost_discount`, because J_C-hat is
   # the env's discounted episode cost and must use the same discount as V_C (as the original's c_gamma).
-  cost_gamma: float | None = None
+  cost_gamma: float | None = _field(None, or_none(UNIT),
+      "Discount gamma_C of the cost critic and of J_C; unset = the task's own.")
   # Second-order algorithms (TRPO-L, CPO), Table 3: CG iterations, line-search steps, and the critic steps
   # per update. The critics take `critic_iterations` full-batch Adam steps (Table 3's "80 iterations for
   # training value net", minibatch N/A); first-order algorithms take one step per minibatch instead.
-  cg_iterations: int = 10
-  backtrack_iterations: int = 10
-  critic_iterations: int = 80
+  cg_iterations: int = _field(10, POSITIVE_INT, "Conjugate-gradient iterations, TRPO-L / CPO (Table 3: 10).")
+  backtrack_iterations: int = _field(10, POSITIVE_INT, "Line-search steps, TRPO-L / CPO (Table 3: 10).")
+  critic_iterations: int = _field(80, POSITIVE_INT, "Full-batch critic steps per update, TRPO-L / CPO (Table 3: 80).")
 
   # ---- traced: HParams ----
-  gamma: float = 0.99
-  gae_lambda: float = 0.95
-  cost_gae_lambda: float = 0.95
-  lam: float = 1.5
-  delta: float = 0.02
+  gamma: float = _traced(0.99, UNIT, "Reward discount gamma (Table 3: 0.99).")
+  gae_lambda: float = _traced(0.95, CLOSED_UNIT, "GAE lambda of the reward advantages (Table 3: 0.95).")
+  cost_gae_lambda: float = _traced(0.95, CLOSED_UNIT, "GAE lambda of the cost advantages (Table 3: 0.95).")
+  lam: float = _traced(1.5, POSITIVE.says("(temperature lambda) must be > 0"),
+      "Temperature lambda of Eq. (7), FOCOPS (Table 3: 1.5; circle tasks 1.0).")
+  delta: float = _traced(0.02, POSITIVE.says("(trust-region bound) must be > 0"),
+      "Trust-region bound delta: the epochs stop when the batch-mean KL exceeds it (Table 3: 0.02).")
   # None: eta = delta, Algorithm 2's gate 1[KL <= delta]. The original code has a separate --eta whose
   # default 0.02 equals its default delta, so both agree on the speed tasks; on the circle tasks
   # (delta = 0.04) only the paper says what the gate is.
-  eta: float | None = None
-  nu_init: float = 0.0
-  nu_max: float = 2.0
-  nu_lr: float = 0.01
-  policy_lr: float = 3e-4
-  value_lr: float = 3e-4
+  eta: float | None = _traced(None, or_none(POSITIVE),
+      "Per-sample gate of Algorithm 2: a sample's gradient counts while its KL <= eta; unset = delta.")
+  nu_init: float = _traced(0.0, None, "Initial Lagrange multiplier nu.")
+  nu_max: float = _traced(2.0, NON_NEGATIVE,
+      "Upper end of nu's projection [0, nu_max] (Table 3: 2; PPO-L 1); inf = no cap.")
+  nu_lr: float = _traced(0.01, FINITE_NON_NEGATIVE,
+      "nu's step size alpha_nu on J_C-hat - b (Eq. (13); Table 3: 0.01).")
+  policy_lr: float = _traced(3e-4, FINITE_NON_NEGATIVE, "Policy Adam learning rate (Table 3: 3e-4).")
+  value_lr: float = _traced(3e-4, FINITE_NON_NEGATIVE, "Reward and cost critic Adam learning rate (Table 3: 3e-4).")
   # Original code: 1e-3 (with the unhalved MSE above); Table 3 says 3e-3. We take the code's pair, the
   # executable description of the experiments; pass l2_coef=3e-3, value_loss="half_mse" for the table's.
-  l2_coef: float = 1e-3
+  l2_coef: float = _traced(1e-3, FINITE_NON_NEGATIVE,
+      "L2 penalty on the critics' parameters (original code: 1e-3; Table 3: 3e-3).")
   # Original code: clip_grad_norm_(policy, 40); the paper does not mention clipping. inf disables.
-  max_grad_norm: float = 40.0
-  init_log_std: float = -0.5
-  cost_threshold: float | None = None  # None: the env's default bound
-  clip_ratio: float = 0.2        # PPO / PPO-L (Table 3)
-  cg_damping: float = 0.01       # TRPO-L / CPO (Table 3)
-  backtrack_coeff: float = 0.8   # TRPO-L / CPO (Table 3)
+  max_grad_norm: float = _traced(40.0, POSITIVE.says("must be > 0 (inf disables clipping)"),
+      "Global-norm clip of the policy gradient (original code: 40); inf disables.")
+  init_log_std: float = _traced(-0.5, FINITE,
+      "Initial state-independent log std of the Gaussian policy (Table 3: -0.5; TRPO-L -1).")
+  cost_threshold: float | None = _traced(None, or_none(FINITE_NON_NEGATIVE),
+      "Cost bound b; unset = the task's default (docs/envs.md).")
+  clip_ratio: float = _traced(0.2, OPEN_UNIT, "PPO / PPO-L clip epsilon of Eq. (27) (Table 3: 0.2).")
+  cg_damping: float = _traced(0.01, FINITE_NON_NEGATIVE,
+      "TRPO-L / CPO damping added to the Fisher matrix in CG (Table 3: 0.01).")
+  backtrack_coeff: float = _traced(0.8, OPEN_UNIT, "TRPO-L / CPO line-search step ratio (Table 3: 0.8).")
   # CPO's unit conversion from the per-sample cost surrogate to J_C (the env's unit, that of J_C-hat and b).
   # None: (1 - gamma_C^T) / (1 - gamma_C) with T the env's episode length where the threshold is
   # discounted (sum of gamma_C^t over an episode), T where it is not (safety-starter-agents' EpLen rescale).
-  cost_horizon: float | None = None
-  seed: int = 0
+  cost_horizon: float | None = _traced(None, or_none(FINITE_POSITIVE),
+      "CPO: converts the per-sample cost surrogate to J_C's unit; unset = from the episode length.")
+  seed: int = _traced(0, SEED, "Random seed of the run (init, env resets, minibatch order).")
 
   def __post_init__(self):
     from focops_jax import algos, envs  # lazily: envs imports the task registry
 
-    _check(isinstance(self.env, str), "env", "must be a str", self.env)
+    check(isinstance(self.env, str), "env", "must be a str", self.env)
     if not envs.is_known(self.env):
-      raise ValueError(_unknown_name("env", self.env, envs.env_names()))
+      raise ValueError(unknown_name("env", self.env, envs.env_names()))
     object.__setattr__(self, "algo", algos.canonical_name(self.algo))  # frozen: the alias resolved once, here
     if self.algo not in algos.ALGORITHM_NAMES:
-      raise ValueError(_unknown_name("algo", self.algo, algos.ALGORITHM_NAMES))
+      raise ValueError(unknown_name("algo", self.algo, algos.ALGORITHM_NAMES))
     from envs_mjx.physics import PHYSICS
-    _check(self.physics in PHYSICS, "physics", f"must be one of {PHYSICS}", self.physics)
+    check(self.physics in PHYSICS, "physics", f"must be one of {PHYSICS}", self.physics)
     import envs_mjx
-    _check(self.physics == "gym" or self.env in envs_mjx.names(), "physics",
-           f"must be 'gym' for {self.env!r} (only the MJX tasks have physics profiles)", self.physics)
-    for name in ("total_samples", "num_envs", "unroll_length", "minibatch_size", "num_epochs", "cg_iterations",
-                 "backtrack_iterations", "critic_iterations"):
-      _check(_is_int(getattr(self, name)) and getattr(self, name) > 0, name, "must be a positive int",
-             getattr(self, name))
-    _check(isinstance(self.hidden_sizes, tuple) and len(self.hidden_sizes) > 0
-           and all(_is_int(h) and h > 0 for h in self.hidden_sizes),
-           "hidden_sizes", "must be a non-empty tuple of positive ints", self.hidden_sizes)
+    check(self.physics == "gym" or self.env in envs_mjx.names(), "physics",
+          f"must be 'gym' for {self.env!r} (only the MJX tasks have physics profiles)", self.physics)
+    for field in dataclasses.fields(self):  # each field's own rule, in declaration order
+      rule, value = field.metadata["check"], getattr(self, field.name)
+      if rule is not None:
+        check(rule.ok(value), field.name, rule.requirement, value)
+    # The rules between fields.
     if self.batch_size % self.minibatch_size:
       raise ValueError(f"TrainConfig.minibatch_size={self.minibatch_size} must divide the batch size "
                        f"num_envs * unroll_length = {self.batch_size}")
     if self.total_samples < self.batch_size:
       raise ValueError(f"TrainConfig.total_samples={self.total_samples} is less than one batch "
                        f"({self.batch_size} = num_envs * unroll_length): no iteration would run")
-    _check(_positive(self.obs_clip), "obs_clip", "must be > 0", self.obs_clip)
-    _check(_positive(self.obs_std_floor), "obs_std_floor", "must be > 0", self.obs_std_floor)
-    _check(self.network_init in NETWORK_INITS, "network_init", f"must be one of {NETWORK_INITS}", self.network_init)
-    _check(self.value_loss in VALUE_LOSSES, "value_loss", f"must be one of {VALUE_LOSSES}", self.value_loss)
-    _check(self.jc_estimator in JC_ESTIMATORS, "jc_estimator", f"must be one of {JC_ESTIMATORS}", self.jc_estimator)
-    for name in ("bootstrap_on_truncation", "anneal_lr", "stagger_episodes", "reset_each_iteration"):
-      _check(isinstance(getattr(self, name), bool), name, "must be a bool", getattr(self, name))
-    _check(self.cost_gamma is None or (_real(self.cost_gamma) and 0.0 < self.cost_gamma <= 1.0),
-           "cost_gamma", "must be None or in (0, 1]", self.cost_gamma)
-
-    _check(_real(self.gamma) and 0.0 < self.gamma <= 1.0, "gamma", "must be in (0, 1]", self.gamma)
-    for name in ("gae_lambda", "cost_gae_lambda"):
-      value = getattr(self, name)
-      _check(_real(value) and 0.0 <= value <= 1.0, name, "must be in [0, 1]", value)
-    _check(_positive(self.lam), "lam", "(temperature lambda) must be > 0", self.lam)
-    _check(_positive(self.delta), "delta", "(trust-region bound) must be > 0", self.delta)
-    _check(self.eta is None or _positive(self.eta), "eta", "must be None or > 0", self.eta)
-    _check(_real(self.nu_max) and self.nu_max >= 0.0, "nu_max", "must be >= 0 (inf allowed)", self.nu_max)
-    _check(_real(self.nu_init) and 0.0 <= self.nu_init <= self.nu_max, "nu_init", "must be in [0, nu_max]",
-           self.nu_init)
-    for name in ("nu_lr", "policy_lr", "value_lr", "l2_coef"):
-      value = getattr(self, name)
-      _check(_real(value) and math.isfinite(value) and value >= 0.0, name, "must be finite and >= 0", value)
-    _check(_positive(self.max_grad_norm), "max_grad_norm", "must be > 0 (inf disables clipping)",
-           self.max_grad_norm)
-    _check(_real(self.init_log_std) and math.isfinite(self.init_log_std), "init_log_std", "must be finite",
-           self.init_log_std)
-    _check(self.cost_threshold is None or (_real(self.cost_threshold) and math.isfinite(self.cost_threshold)
-                                           and self.cost_threshold >= 0.0),
-           "cost_threshold", "must be None or finite and >= 0", self.cost_threshold)
-    _check(_real(self.clip_ratio) and 0.0 < self.clip_ratio < 1.0, "clip_ratio", "must be in (0, 1)",
-           self.clip_ratio)
-    _check(_real(self.cg_damping) and math.isfinite(self.cg_damping) and self.cg_damping >= 0.0, "cg_damping",
-           "must be finite and >= 0", self.cg_damping)
-    _check(_real(self.backtrack_coeff) and 0.0 < self.backtrack_coeff < 1.0, "backtrack_coeff",
-           "must be in (0, 1)", self.backtrack_coeff)
-    _check(self.cost_horizon is None or (_positive(self.cost_horizon) and math.isfinite(self.cost_horizon)),
-           "cost_horizon", "must be None or finite and > 0", self.cost_horizon)
-    _check(_is_int(self.seed) and 0 <= self.seed < 2**31, "seed", "must be an int in [0, 2**31)", self.seed)
+    check(real(self.nu_init) and 0.0 <= self.nu_init <= self.nu_max, "nu_init", "must be in [0, nu_max]",
+          self.nu_init)
 
   @property
   def batch_size(self) -> int:
@@ -237,8 +214,7 @@ class TrainConfig:
     """The traced fields as float32 scalars; cost_threshold=None resolves to `env`'s (or the named env's) b,
     cost_horizon=None to the horizon of its episodes (see the field)."""
     values = {name: getattr(self, name) for name in TRACED_FIELDS}
-    if values["eta"] is None:
-      values["eta"] = self.delta
+    values["eta"] = gate_bound(self.eta, self.delta)
     if values["cost_threshold"] is None:
       if env is not None:
         values["cost_threshold"] = float(env.cost_threshold)
@@ -247,8 +223,7 @@ class TrainConfig:
         values["cost_threshold"] = envs.default_cost_threshold(self.env)
     if values["cost_horizon"] is None:
       values["cost_horizon"] = self._default_cost_horizon(env)
-    arrays = {name: jnp.asarray(value, jnp.float32) for name, value in values.items() if name != "seed"}
-    return HParams(seed=jnp.asarray(values["seed"], jnp.int32), **arrays)
+    return HParams(**{name: jnp.asarray(value, _TRACED_DTYPES[name]) for name, value in values.items()})
 
   def replace(self, **changes) -> TrainConfig:
     return dataclasses.replace(self, **changes)
@@ -270,6 +245,31 @@ class TrainConfig:
     return (1.0 - cost_gamma**length) / (1.0 - cost_gamma)
 
 
+# Derived from the declarations above. HParams' leaves are stored by name in checkpoints: its field order is
+# TrainConfig's traced fields' order (tests/test_focops_config.py pins it).
+TRACED_FIELDS = tuple(field.name for field in dataclasses.fields(TrainConfig) if field.metadata["traced"])
+_TRACED_DTYPES = {field.name: jnp.int32 if field.type in ("int", int) else jnp.float32
+                  for field in dataclasses.fields(TrainConfig) if field.metadata["traced"]}
+FIELD_HELP: dict[str, str] = {field.name: field.metadata["help"] for field in dataclasses.fields(TrainConfig)}
+
+HParams = type("HParams", (struct.PyTreeNode,), {
+    "__module__": __name__, "__qualname__": "HParams",
+    "__doc__": "Traced hyper-parameters (TrainConfig's traced fields, in their order): float32 scalars, except "
+               "`seed` (int32). Build with `TrainConfig.hparams()`.",
+    "__annotations__": {name: jax.Array for name in TRACED_FIELDS}})
+
+
+def gate_bound(eta: float | None, delta: float) -> float:
+  """The per-sample gate's KL bound: eta, or delta where eta is None (Algorithm 2's gate 1[KL <= delta])."""
+  return delta if eta is None else eta
+
+
+def cost_statistic(threshold_is_discounted: bool, prefix: str = "") -> str:
+  """The name of the cost statistic in the threshold's unit: `prefix` + discounted_cost or cost (an
+  episode's discounted cost where the env's threshold is discounted, as training's J_C-hat)."""
+  return prefix + ("discounted_cost" if threshold_is_discounted else "cost")
+
+
 def identity_fields(config: TrainConfig) -> dict[str, Any]:
   """Every field of `config` but the `LATER_FIELDS` at their old value: the config part of a run's identity."""
   return {name: value for name, value in dataclasses.asdict(config).items()
@@ -278,54 +278,6 @@ def identity_fields(config: TrainConfig) -> dict[str, Any]:
 
 def is_circle_task(env: str) -> bool:
   return "circle" in env
-
-
-# One line per TrainConfig field: the `--help` text of its CLI flag (focops_jax/train_cli.py). The comments on the
-# fields above say why each default is what it is; these say what the field is.
-FIELD_HELP: dict[str, str] = {
-    "env": "Task name (envs_mjx.names()).",
-    "algo": "focops, ppo, ppo_lagrangian (ppo-lag), trpo_lagrangian (trpo-lag) or cpo.",
-    "physics": "gym (Gymnasium's model), fast (Euler, Newton 2, floor contacts only, where it keeps the task) or candidate (that model on every task, kept or not; docs/envs.md).",
-    "total_samples": "Env steps over the whole run (iterations = total_samples // (num_envs * unroll_length)).",
-    "num_envs": "Parallel envs per run; batch N = num_envs * unroll_length (Table 3: 2048).",
-    "unroll_length": "Steps each env takes per iteration before the update.",
-    "minibatch_size": "Samples per minibatch of the first-order epochs (Table 3: 64); must divide the batch.",
-    "num_epochs": "Passes over the batch per iteration, first-order algorithms (Table 3: 10).",
-    "hidden_sizes": "Hidden layer widths of the policy and both critics (tanh), e.g. 64 64.",
-    "obs_clip": "Normalised observations are clipped to +-obs_clip (original code: 5).",
-    "obs_std_floor": "Lower bound on the running std used to normalise observations (original: 1e-2).",
-    "network_init": "original (torch Linear default, heads x0.1) or orthogonal (PPO-style).",
-    "value_loss": "mse (original code's nn.MSELoss) or half_mse (Algorithm 2's 1/2 factor).",
-    "bootstrap_on_truncation": "A time-out bootstraps from V(final obs); False = terminal, as the original code.",
-    "anneal_lr": "Anneal the policy and critic learning rates linearly to 0 (G.1.2); nu's step is never annealed.",
-    "stagger_episodes": "Shorten each env's first episode by a random number of steps (docs/focops.md).",
-    "jc_estimator": "J_C-hat from discounted_steps (every step, the default) or finished_episodes (the original's).",
-    "reset_each_iteration": "Reset every env at each iteration's start (the original's collection; docs/focops.md).",
-    "cost_gamma": "Discount gamma_C of the cost critic and of J_C; unset = the task's own.",
-    "cg_iterations": "Conjugate-gradient iterations, TRPO-L / CPO (Table 3: 10).",
-    "backtrack_iterations": "Line-search steps, TRPO-L / CPO (Table 3: 10).",
-    "critic_iterations": "Full-batch critic steps per update, TRPO-L / CPO (Table 3: 80).",
-    "gamma": "Reward discount gamma (Table 3: 0.99).",
-    "gae_lambda": "GAE lambda of the reward advantages (Table 3: 0.95).",
-    "cost_gae_lambda": "GAE lambda of the cost advantages (Table 3: 0.95).",
-    "lam": "Temperature lambda of Eq. (7), FOCOPS (Table 3: 1.5; circle tasks 1.0).",
-    "delta": "Trust-region bound delta: the epochs stop when the batch-mean KL exceeds it (Table 3: 0.02).",
-    "eta": "Per-sample gate of Algorithm 2: a sample's gradient counts while its KL <= eta; unset = delta.",
-    "nu_init": "Initial Lagrange multiplier nu.",
-    "nu_max": "Upper end of nu's projection [0, nu_max] (Table 3: 2; PPO-L 1); inf = no cap.",
-    "nu_lr": "nu's step size alpha_nu on J_C-hat - b (Eq. (13); Table 3: 0.01).",
-    "policy_lr": "Policy Adam learning rate (Table 3: 3e-4).",
-    "value_lr": "Reward and cost critic Adam learning rate (Table 3: 3e-4).",
-    "l2_coef": "L2 penalty on the critics' parameters (original code: 1e-3; Table 3: 3e-3).",
-    "max_grad_norm": "Global-norm clip of the policy gradient (original code: 40); inf disables.",
-    "init_log_std": "Initial state-independent log std of the Gaussian policy (Table 3: -0.5; TRPO-L -1).",
-    "cost_threshold": "Cost bound b; unset = the task's default (docs/envs.md).",
-    "clip_ratio": "PPO / PPO-L clip epsilon of Eq. (27) (Table 3: 0.2).",
-    "cg_damping": "TRPO-L / CPO damping added to the Fisher matrix in CG (Table 3: 0.01).",
-    "backtrack_coeff": "TRPO-L / CPO line-search step ratio (Table 3: 0.8).",
-    "cost_horizon": "CPO: converts the per-sample cost surrogate to J_C's unit; unset = from the episode length.",
-    "seed": "Random seed of the run (init, env resets, minibatch order).",
-}
 
 
 # Table 3's columns where they differ from the TrainConfig defaults (FOCOPS's column). Shared rows (networks,
@@ -354,28 +306,3 @@ def paper_config(env: str, **overrides) -> TrainConfig:
       settings.update(lam=1.0, delta=0.04)
   settings.update(overrides)
   return TrainConfig(env=env, **settings)
-
-
-def _is_int(value: Any) -> bool:
-  return isinstance(value, int) and not isinstance(value, bool)
-
-
-def _real(value: Any) -> bool:
-  return isinstance(value, (int, float)) and not isinstance(value, bool) and not math.isnan(value)
-
-
-def _positive(value: Any) -> bool:
-  return _real(value) and value > 0.0
-
-
-def _unknown_name(field: str, name: str, known) -> str:
-  """The error for an unknown env or algo name, with the closest known one (case and hyphen/underscore slips)."""
-  import envs_mjx  # lazily, as hparams() below
-
-  known = list(known)
-  return f"TrainConfig.{field}: unknown {field} {name!r}{envs_mjx.did_you_mean(name, known)}; known: {', '.join(known)}"
-
-
-def _check(ok: bool, field: str, requirement: str, value: Any) -> None:
-  if not ok:
-    raise ValueError(f"TrainConfig.{field} {requirement}, got {value!r}")

@@ -6,6 +6,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from focops_jax.config import cost_statistic
 from focops_jax.rollout import Transition
 
 
@@ -70,4 +71,4 @@ def cost_estimate(summary: EpisodeSummary, threshold_is_discounted: bool) -> jax
   """J_C-hat of Algorithm 2: the mean (discounted) cost of the batch's finished episodes, as the original
   `avg_cost = mean(cost_ret_hist)` (episodes cut by the batch end are not in it). The discounted cost uses
   the env's `cost_discount`; the undiscounted one where the env's threshold is undiscounted."""
-  return summary.episode_discounted_cost if threshold_is_discounted else summary.episode_cost
+  return getattr(summary, cost_statistic(threshold_is_discounted, "episode_"))

@@ -29,6 +29,7 @@ import numpy as np
 
 from envs_mjx.wrappers import SafeEpisodeWrapper
 from focops_jax import distributions
+from focops_jax.config import cost_statistic
 from focops_jax.stats import bootstrap_mean_ci
 
 MODES = ("deterministic", "stochastic")
@@ -163,7 +164,7 @@ def evaluate(runner: EpisodeRunner, arrays: dict[str, Any], seeds: Sequence[int]
 
 def constraint_cost(episodes: dict[str, np.ndarray], threshold_is_discounted: bool) -> np.ndarray:
   """Each episode's cost in the threshold's unit, as training's J_C-hat (`episodes.cost_estimate`)."""
-  return np.asarray(episodes["discounted_cost"] if threshold_is_discounted else episodes["cost"], np.float64)
+  return np.asarray(episodes[cost_statistic(threshold_is_discounted)], np.float64)
 
 
 def summarize(episodes: dict[str, np.ndarray], threshold: float, threshold_is_discounted: bool,
@@ -178,7 +179,7 @@ def summarize(episodes: dict[str, np.ndarray], threshold: float, threshold_is_di
   costs = constraint_cost(episodes, threshold_is_discounted)
   mean, low, high = bootstrap_mean_ci(costs, num_bootstrap=num_bootstrap, seed=seed)
   summary["constraint"] = {
-      "cost_key": "discounted_cost" if threshold_is_discounted else "cost", "threshold": float(threshold),
+      "cost_key": cost_statistic(threshold_is_discounted), "threshold": float(threshold),
       "mean": mean, "ci_low": low, "ci_high": high, "satisfied": bool(mean <= threshold),
       "ci_below_threshold": bool(high <= threshold),
       "fraction_of_episodes_satisfied": float(np.mean(costs <= threshold))}

@@ -35,7 +35,7 @@ import jax
 import numpy as np
 
 from focops_jax import checkpoint, grid, interrupt, metadata, outputs, runner
-from focops_jax.config import TRACED_FIELDS, TrainConfig
+from focops_jax.config import TRACED_FIELDS, TrainConfig, cost_statistic, gate_bound
 from focops_jax.stats import last_episodes_mean  # noqa: F401  (also imported from here)
 from focops_jax.sweep_files import hparam_rows, plot_sweep, write_summary, write_tidy_csv
 from focops_jax.train import make_train, nonfinite_quantities
@@ -141,7 +141,7 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
   devices = runs_devices(num_devices)
   points = grid.cartesian(axes, list(seeds))
   if config.eta is None and "delta" in axes and "eta" not in axes:
-    points = [{**p, "eta": p["delta"]} for p in points]  # eta=None means the gate is 1[KL <= delta]
+    points = [{**p, "eta": gate_bound(config.eta, p["delta"])} for p in points]
   identity = sweep_identity(config, axes, seeds)
   checkpoints, resume_meta = None, None
   if checkpoint_every > 0:
@@ -213,7 +213,7 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
   log(f"sweep {config.algo} on {config.env}: {num_real} runs ({len(groups)} group(s) of {runs_per_group}) x "
       f"{num_iterations} iterations x {config.batch_size} samples; device {metadata.device_name()}"
       + (f" x {group_devices}" if group_devices > 1 else ""))
-  cost_key = "episode_discounted_cost" if trainer.env.threshold_is_discounted else "episode_cost"
+  cost_key = cost_statistic(trainer.env.threshold_is_discounted, "episode_")
 
   all_metrics: list[dict[str, np.ndarray]] = []   # finished groups
   start_group, restored_state, resumed_step = 0, None, None

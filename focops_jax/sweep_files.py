@@ -9,7 +9,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from focops_jax import metadata
-from focops_jax.config import TRACED_FIELDS, TrainConfig
+from focops_jax.config import TRACED_FIELDS, TrainConfig, cost_statistic
 from focops_jax.stats import last_episodes_mean
 
 
@@ -50,7 +50,7 @@ def write_summary(path: str, config: TrainConfig, hparams: Sequence[Mapping[str,
                   metrics: Mapping[str, np.ndarray], failures: Sequence[Mapping[str, Any]],
                   threshold_is_discounted: bool) -> None:
   """One row per run: the last-100-episode return and cost, the final nu, and whether it stayed finite."""
-  cost_key = "episode_discounted_cost" if threshold_is_discounted else "episode_cost"
+  cost_key = cost_statistic(threshold_is_discounted, "episode_")
   buffer = io.StringIO()
   writer = csv.writer(buffer)
   writer.writerow(["run", "env", "algo"] + list(TRACED_FIELDS) +
@@ -72,7 +72,7 @@ def plot_sweep(path: str, config: TrainConfig, points: Sequence[Mapping[str, Any
   """Learning curves: one line per grid point (mean over its seeds, band = min..max), threshold drawn."""
   from focops_jax.plotting import plot_sweep_curves
 
-  cost_key = "episode_discounted_cost" if threshold_is_discounted else "episode_cost"
+  cost_key = cost_statistic(threshold_is_discounted, "episode_")
   groups: dict[str, list[int]] = {}
   for run, point in enumerate(points):
     label = ", ".join(f"{k}={v:g}" for k, v in point.items() if k not in ("seed", "eta")) or config.algo

@@ -17,7 +17,7 @@ from typing import Annotated, Any, Optional
 import tyro
 
 from focops_jax import interrupt, presets, runner
-from focops_jax.config import FIELD_HELP, TrainConfig
+from focops_jax.config import FIELD_HELP, TrainConfig, cost_statistic
 from focops_jax.flags import check_count
 from focops_jax.runner import EXIT_NONFINITE
 
@@ -142,7 +142,7 @@ def train(plan: TrainPlan) -> int:
   provenance.record_run(run_dir, config, "train", args)
   checkpoints = checkpoint.Checkpointer(plan.checkpoint_dir) if args.checkpoint_every > 0 else None
   total = config.num_iterations
-  cost_key = "episode_discounted_cost" if env.threshold_is_discounted else "episode_cost"
+  cost_key = cost_statistic(env.threshold_is_discounted, "episode_")
 
   run = runner.Run(checkpoints, train_identity(config), args.checkpoint_every)
   history: list[dict[str, Any]] = []

@@ -1,5 +1,6 @@
 """TrainConfig validation (one test per class of bad input), derived sizes, paper_config and HParams."""
 
+import dataclasses
 import math
 
 import jax.numpy as jnp
@@ -115,6 +116,14 @@ def test_hparams_are_float32_scalars_and_resolve_defaults():
   other_env = probe_envs.make_speed(cost_threshold=11.0)
   assert float(cfg.hparams(other_env).cost_threshold) == 11.0
 
+
+
+def test_hparams_field_order_is_pinned_for_checkpoints():
+  # Checkpoints store HParams leaves by path; HParams' fields are TrainConfig's traced fields in their order.
+  assert TRACED_FIELDS == tuple(field.name for field in dataclasses.fields(HParams)) == (
+      "gamma", "gae_lambda", "cost_gae_lambda", "lam", "delta", "eta", "nu_init", "nu_max", "nu_lr", "policy_lr",
+      "value_lr", "l2_coef", "max_grad_norm", "init_log_std", "cost_threshold", "clip_ratio", "cg_damping",
+      "backtrack_coeff", "cost_horizon", "seed")
 
 def test_paper_config_speed_and_circle():
   speed = paper_config(ENV, total_samples=100_000)
