@@ -235,30 +235,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     runs = runs_of(args.protocols, [parse_layout(layout) for layout in args.layouts])
   except ValueError as error:
     parser.error(f"--layouts: {error}")
+  # (task, result key, its sweep, the config overrides it runs with), for running and for reading back alike
+  sweeps = [(env, key, studies.SweepSpec(env, "focops", spec_tag(protocol, physics[env], tags.get(env)) + suffix),
+             dict(overrides, **({"physics": physics[env]} if physics[env] != "gym" else {})))
+            for env in args.envs for key, protocol, suffix, overrides in runs]
   folders: dict[str, dict[str, str]] = {env: {} for env in args.envs}
   if not args.build_only:
     try:
       with interrupt.graceful():
-        for env in args.envs:
-          for _, protocol, suffix, overrides in runs:
-            overrides = dict(overrides, **({"physics": physics[env]} if physics[env] != "gym" else {}))
-            scale = studies.Scale(seeds=args.seeds, samples=int(args.samples), progress_every=args.progress_every,
+        for _, _, spec, overrides in sweeps:
+          scale = studies.Scale(seeds=args.seeds, samples=int(args.samples), progress_every=args.progress_every,
                                 config_overrides=tuple(overrides.items()))
-            spec = studies.SweepSpec(env, "focops", spec_tag(protocol, physics[env], tags.get(env)) + suffix)
-            studies.run_specs([spec], args.out, scale, study="nu_feedback")
+          studies.run_specs([spec], args.out, scale, study="nu_feedback")
     except interrupt.Stopped as stopped:
       print(f"experiments.nu_feedback: stopped on a signal at {stopped.where}; run it again to go on",
             file=sys.stderr)
       return interrupt.EXIT_STOPPED
   thresholds = {env: env_registry.default_cost_threshold(env) for env in args.envs}
-  results: dict[str, dict[str, Any]] = {}
-  for env in args.envs:
-    results[env] = {}
-    for key, protocol, suffix, _ in runs:
-      spec = studies.SweepSpec(env, "focops", spec_tag(protocol, physics[env], tags.get(env)) + suffix)
-      if spec.finished(args.out):
-        folders[env][key] = spec.folder(args.out)
-        results[env][key] = summarize_protocol(spec.folder(args.out), thresholds[env], args.window)
+  results: dict[str, dict[str, Any]] = {env: {} for env in args.envs}
+  for env, key, spec, _ in sweeps:
+    if spec.finished(args.out):
+      folders[env][key] = spec.folder(args.out)
+      results[env][key] = summarize_protocol(spec.folder(args.out), thresholds[env], args.window)
   if not any(results.values()):
     print(f"experiments.nu_feedback: error: no finished sweep of these protocols under {args.out}/sweeps",
           file=sys.stderr)

@@ -233,7 +233,7 @@ def plot(rows: Sequence[dict[str, Any]], path: str) -> None:
 
 
 def write_overview(root: str, with_plot: bool = True) -> list[dict[str, Any]]:
-  from focops_jax.outputs import write_atomic
+  from focops_jax.metadata import write_atomic
 
   rows = table_rows(collect(root))
   write_atomic(os.path.join(root, "overview.md"), markdown(rows, root))

@@ -114,7 +114,7 @@ class WandbSink:
     # back; the re-logged history below it is skipped.
     self.first_new_step = int(getattr(self.run, "step", 0) or 0)
     if not os.path.exists(id_path):
-      from focops_jax.outputs import write_atomic
+      from focops_jax.metadata import write_atomic
       write_atomic(id_path, run_id + "\n")
 
   def write(self, step: int, values: Mapping[str, float]) -> None:
