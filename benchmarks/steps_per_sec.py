@@ -152,6 +152,9 @@ def main(argv=None) -> int:
   parser.add_argument("--newton-loop", choices=("while", "scan"), default=None,
                       help="every MJX task of this process solves with MJX's Newton while_loop or a fixed-length "
                            "scan (SafeMjxEnv.newton_loop; rows tagged newton_scan)")
+  parser.add_argument("--critics", choices=("separate", "stacked"), default="separate",
+                      help="V and V_C as two steps or stacked into one vmapped step (focops_jax/critics.py "
+                           "STACK_CRITICS; rows tagged stacked_critics)")
   parser.add_argument("--tag", default=None,
                       help="a label kept in each row, which makes it a row of its own (e.g. the XLA flags of an A/B)")
   parser.add_argument("--physics", choices=PHYSICS, default="gym",
@@ -172,7 +175,11 @@ def main(argv=None) -> int:
   if args.newton_loop is not None:
     from envs_mjx.base import SafeMjxEnv
     SafeMjxEnv.newton_loop = args.newton_loop  # process-wide: env-only, FOCOPS and brax PPO alike
-  tag = results_io.join_tags(env_bench.newton_tag(args.newton_loop), args.tag)
+  if args.critics == "stacked":
+    from focops_jax import critics
+    critics.STACK_CRITICS = True  # process-wide, read when each training program is traced
+  tag = results_io.join_tags(env_bench.newton_tag(args.newton_loop),
+                             "stacked_critics" if args.critics == "stacked" else None, args.tag)
 
   def record(row: dict) -> None:
     if tag:

@@ -2,6 +2,12 @@
 
 Shared by every algorithm. As the original: L2 = l2_coef * sum of squared parameters (weights and biases)
 added to the loss (not decoupled weight decay), no gradient clipping.
+
+V and V_C have the same architecture and independent parameters, so their two steps can run as one: the
+parameters stacked on a leading axis of 2 and the step vmapped over it (batched matmuls, half the kernels
+of a minibatch step's critic part). `STACK_CRITICS` picks the form at trace time; the math is the same (the
+results agree to float rounding: tests/test_batching.py), the speed is an A/B of benchmarks/steps_per_sec.py
+(`--critics stacked`).
 """
 
 from __future__ import annotations
@@ -16,6 +22,8 @@ from focops_jax import optim
 from focops_jax.state import AgentState
 
 ValueApply = Callable[[chex.ArrayTree, jax.Array], jax.Array]
+
+STACK_CRITICS = False  # process-wide, read when a program is traced: V and V_C in one vmapped step
 
 
 def value_loss(value_apply: ValueApply, params: chex.ArrayTree, obs: jax.Array, targets: jax.Array,
@@ -38,9 +46,19 @@ def critic_steps(agent: AgentState, value_apply: ValueApply, obs: jax.Array, val
     params, opt_state, _, squared_error, _ = optim.gradient_step(loss_fn, params, opt_state, learning_rate)
     return params, opt_state, squared_error
 
-  value_params, value_opt_state, value_error = step(agent.value_params, agent.value_opt_state, value_targets)
-  cost_params, cost_opt_state, cost_error = step(agent.cost_value_params, agent.cost_value_opt_state,
-                                                 cost_value_targets)
+  if STACK_CRITICS:
+    stack = lambda a, b: jax.tree.map(lambda x, y: jnp.stack([x, y]), a, b)
+    params, opt_state, errors = jax.vmap(step)(stack(agent.value_params, agent.cost_value_params),
+                                               stack(agent.value_opt_state, agent.cost_value_opt_state),
+                                               jnp.stack([value_targets, cost_value_targets]))
+    row = lambda tree, i: jax.tree.map(lambda x: x[i], tree)
+    value_params, cost_params = row(params, 0), row(params, 1)
+    value_opt_state, cost_opt_state = row(opt_state, 0), row(opt_state, 1)
+    value_error, cost_error = errors[0], errors[1]
+  else:
+    value_params, value_opt_state, value_error = step(agent.value_params, agent.value_opt_state, value_targets)
+    cost_params, cost_opt_state, cost_error = step(agent.cost_value_params, agent.cost_value_opt_state,
+                                                   cost_value_targets)
   agent = agent.replace(value_params=value_params, value_opt_state=value_opt_state,
                         cost_value_params=cost_params, cost_value_opt_state=cost_opt_state)
   return agent, {"value_loss": value_error, "cost_value_loss": cost_error}
