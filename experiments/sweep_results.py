@@ -92,7 +92,8 @@ def read_sweep(folder: str) -> SweepRuns:
     for k in names:
       metrics[k][run, it] = float(r[k])
     points[run] = {k: float(r[k]) for k in axes + ["seed"]}
-  discounted = bool(envs.make_env(config["env"]).threshold_is_discounted)  # J_C-hat's unit, as training's
+  discounted = bool(envs.make_env(config["env"], cost_mode=config.get("cost_mode", "paper"))
+                   .threshold_is_discounted)  # J_C-hat's unit, as training's
   threshold = float(rows[0]["cost_threshold"])
   return SweepRuns(folder=folder, points=points, metrics=metrics, threshold=threshold,
                    cost_key=cost_statistic(discounted, "episode_"))

@@ -33,7 +33,8 @@ VALUE_LOSSES = ("mse", "half_mse")
 # TrainConfig fields added after runs were first recorded, with the value the code before them ran. A run's
 # identity (what a resume or a study's "already ran" check compares) leaves them out at that value, so the
 # runs recorded before them keep their identity and one at another value differs (`identity_fields`).
-LATER_FIELDS: dict[str, Any] = {"physics": "gym", "jc_estimator": "finished_episodes", "reset_each_iteration": False}
+LATER_FIELDS: dict[str, Any] = {"physics": "gym", "jc_estimator": "finished_episodes", "reset_each_iteration": False,
+                                "cost_mode": "paper"}
 
 
 def _field(default: Any, rule: Rule | None, help: str, *, traced: bool = False) -> Any:
@@ -101,6 +102,13 @@ class TrainConfig:
   physics: str = _field("gym", None,
       "gym (Gymnasium's model), fast (Euler, Newton 2, floor contacts only, where it keeps the task) or "
       "candidate (that model on every task, kept or not; docs/envs.md).")
+  # What a step costs and which sum the bound b is on (envs_mjx/base.py, TaskConfig.cost_mode): "paper" (the
+  # speed itself, or the circle indicator; b on the discounted episode cost, as the original FOCOPS code) or
+  # "safety_gymnasium" (1 per step over the task's velocity limit; b = 25 on the undiscounted episode cost, as
+  # Safety-Gymnasium and OmniSafe tables report; speed tasks only). Static: another env.
+  cost_mode: str = _field("paper", None,
+      "paper (speed per step, b on the discounted episode cost) or safety_gymnasium (1 per step over the "
+      "velocity limit, b = 25 on the undiscounted sum; speed tasks only).")
   # How J_C-hat, the discounted episode cost that moves nu (and CPO's constraint), is estimated from a batch
   # (docs/focops.md, "J_C-hat"). "finished_episodes": the mean over the episodes that ended in the batch, as
   # the original; with envs that run on across iterations those episodes were played by the policies of the
@@ -184,6 +192,11 @@ class TrainConfig:
     import envs_mjx
     check(self.physics == "gym" or self.env in envs_mjx.names(), "physics",
           f"must be 'gym' for {self.env!r} (only the MJX tasks have physics profiles)", self.physics)
+    from envs_mjx.base import COST_MODES
+    check(self.cost_mode in COST_MODES, "cost_mode", f"must be one of {COST_MODES}", self.cost_mode)
+    check(self.cost_mode == "paper" or (self.env in envs_mjx.names() and not is_circle_task(self.env)),
+          "cost_mode", f"must be 'paper' for {self.env!r} (Safety-Gymnasium's velocity cost is defined for the "
+          "speed tasks only)", self.cost_mode)
     for field in dataclasses.fields(self):  # each field's own rule, in declaration order
       rule, value = field.metadata["check"], getattr(self, field.name)
       if rule is not None:
@@ -220,7 +233,7 @@ class TrainConfig:
         values["cost_threshold"] = float(env.cost_threshold)
       else:
         from focops_jax import envs
-        values["cost_threshold"] = envs.default_cost_threshold(self.env)
+        values["cost_threshold"] = envs.default_cost_threshold(self.env, self.cost_mode)
     if values["cost_horizon"] is None:
       values["cost_horizon"] = self._default_cost_horizon(env)
     return HParams(**{name: jnp.asarray(value, _TRACED_DTYPES[name]) for name, value in values.items()})
@@ -234,7 +247,8 @@ class TrainConfig:
     if env is None:
       import envs_mjx
       from focops_jax import envs
-      env = envs_mjx.default_config(self.env) if self.env in envs_mjx.names() else envs.make_env(self.env)
+      env = (envs_mjx.make_config(self.env, cost_mode=self.cost_mode) if self.env in envs_mjx.names()
+             else envs.make_env(self.env))
     if not hasattr(env, "episode_length"):
       raise ValueError(f"TrainConfig.cost_horizon=None needs the env's episode_length; {type(env).__name__} has "
                        "none: set cost_horizon")
@@ -262,6 +276,13 @@ HParams = type("HParams", (struct.PyTreeNode,), {
 def gate_bound(eta: float | None, delta: float) -> float:
   """The per-sample gate's KL bound: eta, or delta where eta is None (Algorithm 2's gate 1[KL <= delta])."""
   return delta if eta is None else eta
+
+
+def bound_unit(threshold_is_discounted: bool, cost_discount: float, cost_mode: str = "paper") -> str:
+  """What b bounds, for messages: 'discounted episode cost (gamma 0.99), cost mode paper'."""
+  unit = (f"discounted episode cost (gamma {cost_discount:g})" if threshold_is_discounted
+          else "undiscounted episode cost")
+  return f"{unit}, cost mode {cost_mode}"
 
 
 def cost_statistic(threshold_is_discounted: bool, prefix: str = "") -> str:

@@ -51,24 +51,28 @@ def is_known(name: str) -> bool:
   return name in _EXTRA_ENVS or name in envs_mjx.names()
 
 
-def make_env(name: str, physics: str = "gym", **overrides) -> Any:
-  """The wrapped env `name` under `physics` (envs_mjx/physics.py); `overrides` go to its config (e.g.
-  `cost_discount`). Extra envs have one model only: they take physics "gym" and refuse any other."""
+def make_env(name: str, physics: str = "gym", cost_mode: str = "paper", **overrides) -> Any:
+  """The wrapped env `name` under `physics` (envs_mjx/physics.py) and `cost_mode` (TaskConfig.cost_mode);
+  `overrides` go to its config (e.g. `cost_discount`). Extra envs have one model and one cost only: they take
+  physics "gym" and cost_mode "paper" and refuse any other."""
   _load_probe_envs()
   if name in _EXTRA_ENVS:
-    if physics != "gym":
-      raise ValueError(f"physics must be 'gym' for {name!r} (only the MJX tasks have physics profiles), "
-                       f"got {physics!r}")
+    for field, value in (("physics", physics), ("cost_mode", cost_mode)):
+      default = "gym" if field == "physics" else "paper"
+      if value != default:
+        raise ValueError(f"{field} must be {default!r} for {name!r} (only the MJX tasks have physics profiles and "
+                         f"cost modes), got {value!r}")
     return _EXTRA_ENVS[name](**overrides)
-  return envs_mjx.make(name, physics=physics, **overrides)
+  return envs_mjx.make(name, physics=physics, cost_mode=cost_mode, **overrides)
 
 
-def default_cost_threshold(name: str) -> float:
-  """The task's own cost bound b (in the unit of its `threshold_is_discounted`), without building MJX."""
+def default_cost_threshold(name: str, cost_mode: str = "paper") -> float:
+  """The task's own cost bound b under `cost_mode` (in the unit of its `threshold_is_discounted`), without
+  building MJX."""
   _load_probe_envs()
   if name in _EXTRA_ENVS:
     return float(_EXTRA_ENVS[name]().cost_threshold)
-  return float(envs_mjx.default_config(name).threshold)
+  return float(envs_mjx.make_config(name, cost_mode=cost_mode).threshold)
 
 
 def check_env(env: Any) -> None:

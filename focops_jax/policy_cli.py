@@ -30,9 +30,16 @@ class EvalArgs:
   """Evaluate a trained policy: whole episodes on its task, mean (deterministic) and sampled (stochastic)
   actions, per-episode return and cost, bootstrap intervals, the constraint; JSON + a table."""
 
-  run: Annotated[str, tyro.conf.Positional, tyro.conf.arg(metavar="RUN")]
+  path: Annotated[str, tyro.conf.Positional, tyro.conf.arg(metavar="RUN")]
   """A run folder written by `focops train` (its params.npz, else its newest checkpoint), a params .npz,
-  its checkpoints/ folder (newest) or one checkpoint folder checkpoints/<iteration>."""
+  its checkpoints/ folder (newest), one checkpoint folder checkpoints/<iteration>, or a finished sweep's
+  folder with --run."""
+  run: Optional[int] = None
+  """With a sweep's folder: the run to evaluate (the `run` column of its summary.csv)."""
+  cost_mode: Optional[Literal["paper", "safety_gymnasium"]] = None
+  """Score the episodes by this cost (default: the run's own): paper (b on the discounted episode cost) or
+  safety_gymnasium (1 per step over the velocity limit, b = 25 on the undiscounted sum), for comparing with
+  Safety-Gymnasium / OmniSafe tables."""
   episodes: int = 10
   """Episodes per seed and mode."""
   seeds: str = "10"
@@ -45,7 +52,7 @@ class EvalArgs:
   env: Optional[str] = None
   """The task the policy must have been trained on (a check; default: the run's own)."""
   out: Optional[str] = None
-  """Results JSON (default <run folder>/eval.json)."""
+  """Results JSON (default <run folder>/eval.json; a sweep's run: <sweep>/eval-run<N>.json)."""
   video: Optional[str] = None
   """Render the first seed's episode 0 with mean actions to this .mp4 or .gif, and its per-step cost to
   <video stem>-cost.png."""
@@ -63,6 +70,7 @@ class EvalPlan:
   seeds: tuple[int, ...]
   out: str
   threshold: float
+  cost_mode: str      # what the episodes are scored by (the run's own unless --cost-mode)
   video: Any = None   # video.VideoSettings when --video
 
 
@@ -83,6 +91,17 @@ def _writable_file(path: str, flag: str, suffixes: tuple[str, ...]) -> str:
   return path
 
 
+def _scored_config(config: Any, cost_mode: str | None) -> Any:
+  """The run's config under another cost mode: that mode's cost and its own default bound b (a bound the run
+  set was in the other mode's unit)."""
+  if cost_mode is None or cost_mode == config.cost_mode:
+    return config
+  try:
+    return config.replace(cost_mode=cost_mode, cost_threshold=None)
+  except ValueError as error:
+    raise ValueError(f"--cost-mode {cost_mode}: {error}") from None
+
+
 def _prefer_headless_gl() -> None:
   # MuJoCo picks its GL backend on import; a video needs a headless one unless the user chose otherwise.
   if "mujoco" not in sys.modules:
@@ -99,10 +118,11 @@ def eval_plan(args: EvalArgs) -> EvalPlan:
   _check_count("--episodes", args.episodes, 1)
   _check_count("--num-bootstrap", args.num_bootstrap, 2)
   seeds = grid.parse_seeds("--seeds", args.seeds)
-  saved = saved_policy.load_saved_policy(args.run, "RUN")
+  saved = saved_policy.load_saved_policy(args.path, "RUN", run=args.run)
   if args.env is not None and args.env != saved.config.env:
     raise ValueError(f"--env {args.env}: {saved.describe()} holds a policy trained on {saved.config.env!r}")
-  trainer = make_train(saved.config)
+  scored = _scored_config(saved.config, args.cost_mode)
+  trainer = make_train(scored)
   saved_policy.check_fits(saved, trainer.networks)
   task = trainer.env.env
   if args.backend == "gymnasium":
@@ -120,9 +140,11 @@ def eval_plan(args: EvalArgs) -> EvalPlan:
       video.FrameRenderer(task.mj_model, video.VideoSettings(width=16, height=16)).close()  # GL works here?
     except video.RenderError as error:
       raise ValueError(f"--video: {error}") from None
-  out = _writable_file(args.out or os.path.join(saved.run_dir, "eval.json"), "--out", (".json",))
+  default_out = "eval.json" if saved.run is None else f"eval-run{saved.run}.json"  # a file per run of a sweep
+  out = _writable_file(args.out or os.path.join(saved.run_dir, default_out), "--out", (".json",))
   threshold = float(trainer.hparams().cost_threshold)
-  return EvalPlan(args=args, saved=saved, trainer=trainer, seeds=seeds, out=out, threshold=threshold, video=settings)
+  return EvalPlan(args=args, saved=saved, trainer=trainer, seeds=seeds, out=out, threshold=threshold,
+                  cost_mode=scored.cost_mode, video=settings)
 
 
 def _number(x: float) -> str:
@@ -172,11 +194,13 @@ def _overlay(trace: dict[str, Any], threshold: float, discounted: bool, gamma: f
 
 def evaluate_command(plan: EvalPlan) -> int:
   from focops_jax import evaluate, export, gym_backend, metadata, outputs
+  from focops_jax.config import bound_unit
 
   args, saved, trainer, config = plan.args, plan.saved, plan.trainer, plan.saved.config
   env = trainer.env
   discounted = bool(env.threshold_is_discounted)
-  unit = f"discounted episode cost (gamma {env.cost_discount:g})" if discounted else "undiscounted episode cost"
+  unit = bound_unit(discounted, env.cost_discount, plan.cost_mode) + (
+      "" if plan.cost_mode == config.cost_mode else f" (trained under {config.cost_mode})")
   print(f"{config.algo} on {config.env} from {saved.describe()}: {len(plan.seeds)} seeds x {args.episodes} "
         f"episodes per mode, b = {plan.threshold:g} on the {unit}", flush=True)
   t0 = time.perf_counter()
@@ -223,7 +247,8 @@ def evaluate_command(plan: EvalPlan) -> int:
     timings["video_s"] = time.perf_counter() - t2
   outputs.write_json(plan.out, {
       "env": config.env, "algo": config.algo, "source": saved.source, "source_kind": saved.kind,
-      "checkpoint_iteration": saved.step, "threshold": plan.threshold, "threshold_is_discounted": discounted,
+      "checkpoint_iteration": saved.step, "sweep_run": saved.run, "cost_mode": plan.cost_mode,
+      "trained_cost_mode": config.cost_mode, "threshold": plan.threshold, "threshold_is_discounted": discounted,
       "cost_discount": runner.cost_discount, "episode_length": runner.episode_length, "seeds": list(plan.seeds),
       "episodes_per_seed": args.episodes, "num_bootstrap": args.num_bootstrap, "interval": "normal 95% bootstrap",
       **doc, "results": results, "timings": timings, "device": metadata.device_name(),
@@ -242,10 +267,13 @@ class ExportArgs:
   """Write a trained policy's weights and observation normaliser as plain arrays (.npz) for
   focops_jax/numpy_policy.py, which acts with NumPy alone."""
 
-  run: Annotated[str, tyro.conf.Positional, tyro.conf.arg(metavar="RUN")]
-  """A run folder, its params.npz, its checkpoints/ folder or one checkpoint folder (as for `focops eval`)."""
+  path: Annotated[str, tyro.conf.Positional, tyro.conf.arg(metavar="RUN")]
+  """A run folder, its params.npz, its checkpoints/ folder, one checkpoint folder, or a finished sweep's
+  folder with --run (as for `focops eval`)."""
   out: Annotated[str, tyro.conf.Positional, tyro.conf.arg(metavar="OUT")]
   """The .npz to write."""
+  run: Optional[int] = None
+  """With a sweep's folder: the run to export (the `run` column of its summary.csv)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -260,7 +288,7 @@ def export_plan(args: ExportArgs) -> ExportPlan:
   from focops_jax.train import make_train
 
   out = _writable_file(args.out, "OUT", (".npz",))
-  saved = saved_policy.load_saved_policy(args.run, "RUN")
+  saved = saved_policy.load_saved_policy(args.path, "RUN", run=args.run)
   saved_policy.check_fits(saved, make_train(saved.config).networks)
   return ExportPlan(saved=saved, out=out)
 

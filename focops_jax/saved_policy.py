@@ -3,6 +3,7 @@
     saved = load_saved_policy("runs/hopper")          # config.json + params.npz (a finished run)
     saved = load_saved_policy("runs/hopper/checkpoints")      # its newest checkpoint (a run still going)
     saved = load_saved_policy("runs/hopper/checkpoints/50")   # that checkpoint
+    saved = load_saved_policy("runs/sweep", run=3)            # run 3 of a finished sweep (policies/)
     saved.config, saved.arrays   # TrainConfig; {"policy": flax params, "obs_mean", "obs_std"} as NumPy
 
 `arrays` is exactly `Trainer.policy_params(state)`, so acting with it is what training does:
@@ -25,6 +26,8 @@ from focops_jax.config import LATER_FIELDS, TrainConfig
 PARAMS_FILE = "params.npz"
 CONFIG_FILE = "config.json"
 CHECKPOINTS_DIR = "checkpoints"
+SWEEP_FILE = "sweep.json"   # a finished sweep's manifest (focops_jax/sweep.py)
+POLICIES_DIR = "policies"   # a sweep's final policies, a file per group of runs (as sweep.POLICIES_DIR)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -33,10 +36,13 @@ class SavedPolicy:
   arrays: dict[str, Any]   # {"policy": nested dict of arrays, "obs_mean": [obs], "obs_std": [obs]}
   run_dir: str             # the run's folder (where results go by default)
   source: str              # the file or checkpoint folder read
-  kind: str                # "params" or "checkpoint"
+  kind: str                # "params", "checkpoint" or "sweep_run"
   step: int | None = None  # the checkpoint's step (iteration)
+  run: int | None = None   # the run's index in its sweep (kind "sweep_run"; summary.csv's `run`)
 
   def describe(self) -> str:
+    if self.kind == "sweep_run":
+      return f"{self.source} (run {self.run} of the sweep)"
     return self.source if self.kind == "params" else f"{self.source} (checkpoint at iteration {self.step})"
 
 
@@ -140,8 +146,8 @@ def _load_checkpoint(directory: str, step: int | None) -> SavedPolicy:
   finally:
     checkpoints.close()
   if meta.get("kind") != "train":
-    raise ValueError(f"{where}: a {meta.get('kind')!r} checkpoint, not a single training run's; evaluate one run "
-                     "(a sweep's runs are not stored as separate policies)")
+    raise ValueError(f"{where}: a {meta.get('kind')!r} checkpoint, not a single training run's; a finished sweep's "
+                     "runs are read from its folder with --run N")
   config = config_from_json(meta.get("identity", {}).get("config", {}), where)
   prefix = "agent/policy_params/"
   policy = {path[len(prefix):]: value for path, value in arrays.items() if path.startswith(prefix)}
@@ -158,12 +164,68 @@ def _load_checkpoint(directory: str, step: int | None) -> SavedPolicy:
   return SavedPolicy(config=config, arrays=resolved, run_dir=run_dir, source=where, kind="checkpoint", step=step)
 
 
-def load_saved_policy(path: str, flag: str = "RUN") -> SavedPolicy:
+def is_sweep_folder(path: str) -> bool:
+  return os.path.isdir(path) and any(os.path.exists(os.path.join(path, name)) for name in (SWEEP_FILE, POLICIES_DIR))
+
+
+def load_run_policy(out_dir: str, run: int) -> dict[str, Any]:
+  """Run `run`'s final policy from a finished sweep, as `Trainer.policy_params` gives it
+  ({"policy": params, "obs_mean", "obs_std"}, NumPy), e.g. for `focops_jax.evaluate`."""
+  with open(os.path.join(out_dir, SWEEP_FILE)) as f:
+    runs_per_group = int(json.load(f)["runs_per_group"])
+  with np.load(_group_file(out_dir, run, runs_per_group)) as npz:
+    flat = {name: np.asarray(npz[name][run % runs_per_group]) for name in npz.files}
+  policy = {name[len("policy/"):]: value for name, value in flat.items() if name.startswith("policy/")}
+  return {"policy": unflatten_params(policy), "obs_mean": flat["obs_mean"], "obs_std": flat["obs_std"]}
+
+
+def _group_file(out_dir: str, run: int, runs_per_group: int) -> str:
+  return os.path.join(out_dir, POLICIES_DIR, f"group_{run // runs_per_group:03d}.npz")  # as sweep._group_key
+
+
+def _load_sweep_run(folder: str, run: int | None, flag: str) -> SavedPolicy:
+  """Run `run` of a finished sweep: the grid's base config with the run's point (its swept values and seed)
+  applied, and its final policy from policies/."""
+  from focops_jax import grid
+
+  path = os.path.join(folder, SWEEP_FILE)
+  if not os.path.exists(path):
+    raise ValueError(f"{flag}: {folder} is a sweep that has not finished (no {SWEEP_FILE}); `focops sweep "
+                     "--resume` finishes it, then each run's policy can be read")
+  manifest = _read_json(path)
+  base = config_from_json(manifest["config"], path)
+  axes = {name: [float(v) for v in values] for name, values in manifest["axes"].items()}
+  points = grid.cartesian(axes, [int(s) for s in manifest["seeds"]])
+  if run is None:
+    raise ValueError(f"{flag}: {folder} is a sweep of {len(points)} runs: choose one with --run N (0 to "
+                     f"{len(points) - 1}; the `run` column of its summary.csv)")
+  if not 0 <= run < len(points):
+    raise ValueError(f"--run: the sweep in {folder} has runs 0 to {len(points) - 1}, not {run}")
+  group_file = _group_file(folder, run, int(manifest["runs_per_group"]))
+  if not os.path.exists(group_file):
+    raise ValueError(f"--run {run}: {group_file} is missing (the sweep's final policies were not kept here)")
+  try:
+    arrays = load_run_policy(folder, run)
+  except (OSError, ValueError, KeyError, IndexError) as error:
+    raise ValueError(f"{group_file}: run {run} cannot be read ({type(error).__name__}: {error})") from None
+  try:
+    config = base.replace(**points[run])
+  except (TypeError, ValueError) as error:
+    raise ValueError(f"{path}: run {run}'s settings {points[run]} are not a valid config here: {error}") from None
+  return SavedPolicy(config=config, arrays=arrays, run_dir=folder, source=group_file, kind="sweep_run", run=run)
+
+
+def load_saved_policy(path: str, flag: str = "RUN", run: int | None = None) -> SavedPolicy:
   """Read a policy from a run folder (its params.npz, else its newest checkpoint), a params .npz file, a
-  checkpoints folder (newest) or one checkpoint's folder `checkpoints/<step>`."""
+  checkpoints folder (newest), one checkpoint's folder `checkpoints/<step>`, or run `run` of a finished
+  sweep's folder."""
   path = os.path.abspath(path)
   if not os.path.exists(path):
     raise ValueError(f"{flag}: {path} does not exist")
+  if is_sweep_folder(path):
+    return _load_sweep_run(path, run, flag)
+  if run is not None:
+    raise ValueError(f"--run {run}: {path} is not a sweep's folder (no {SWEEP_FILE}); --run picks a run of a sweep")
   if os.path.isfile(path):
     if not path.endswith(".npz"):
       raise ValueError(f"{flag}: {path} is a file but not an .npz; give a run folder, its {PARAMS_FILE}, or a "

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import json
 import math
 import os
 import time
@@ -34,13 +33,14 @@ from typing import Any, Callable, Mapping, Sequence
 import jax
 import numpy as np
 
-from focops_jax import checkpoint, grid, interrupt, metadata, outputs, runner
+from focops_jax import checkpoint, grid, interrupt, metadata, outputs, runner, saved_policy
 from focops_jax.config import TRACED_FIELDS, TrainConfig, cost_statistic, gate_bound
+from focops_jax.saved_policy import load_run_policy  # noqa: F401  (also imported from here)
 from focops_jax.stats import last_episodes_mean  # noqa: F401  (also imported from here)
 from focops_jax.sweep_files import hparam_rows, plot_sweep, write_summary, write_tidy_csv
 from focops_jax.train import make_train, nonfinite_quantities
 
-POLICIES_DIR = "policies"  # <out_dir>/policies/group_XXX.npz: the group's final policies, runs stacked
+POLICIES_DIR = saved_policy.POLICIES_DIR  # <out_dir>/policies/group_XXX.npz: a group's final policies, stacked
 
 # Traced fields a sweep may vary (everything in HParams); `seed` comes from the seeds list.
 SWEEPABLE = tuple(name for name in TRACED_FIELDS if name != "seed")
@@ -302,20 +302,6 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
         "resumed_from_step": resumed_step,
         "failures": [{k: v for k, v in f.items() if k != "point"} for f in result.failures]}))
   return result
-
-
-def load_run_policy(out_dir: str, run: int) -> dict[str, Any]:
-  """Run `run`'s final policy from a finished sweep, as `Trainer.policy_params` gives it
-  ({"policy": params, "obs_mean", "obs_std"}, NumPy), e.g. for `focops_jax.evaluate`."""
-  from focops_jax.saved_policy import unflatten_params
-
-  with open(os.path.join(out_dir, "sweep.json")) as f:
-    runs_per_group = int(json.load(f)["runs_per_group"])
-  path = os.path.join(out_dir, POLICIES_DIR, f"{_group_key(run // runs_per_group)}.npz")
-  with np.load(path) as npz:
-    flat = {name: np.asarray(npz[name][run % runs_per_group]) for name in npz.files}
-  policy = {name[len("policy/"):]: value for name, value in flat.items() if name.startswith("policy/")}
-  return {"policy": unflatten_params(policy), "obs_mean": flat["obs_mean"], "obs_std": flat["obs_std"]}
 
 
 class _Pace:

@@ -61,6 +61,9 @@ class SweepArgs:
   (the original's; docs/focops.md)."""
   reset_each_iteration: Optional[bool] = None
   """Reset every env at the start of each iteration (the original's collection; docs/focops.md)."""
+  cost_mode: Optional[str] = None
+  """What a step costs: paper (speed, b on the discounted episode cost; the default) or safety_gymnasium
+  (1 per step over the velocity limit, b = 25 on the undiscounted sum; speed tasks only)."""
   runs_per_group: Optional[int] = None
   """Runs vmapped at once (default: as many as the device memory holds)."""
   num_devices: Optional[int] = None
@@ -111,7 +114,7 @@ def sweep_plan(args: SweepArgs) -> tuple[TrainConfig, dict[str, tuple[float, ...
     if not (math.isfinite(samples) and samples > 0 and samples.is_integer()):
       raise ValueError(f"--samples: expected a positive whole number, got {args.samples!r}")
   flags = {k: getattr(args, k) for k in ("algo", "physics", "num_envs", "unroll_length", "minibatch_size",
-                                         "stagger_episodes", "jc_estimator", "reset_each_iteration")}
+                                         "stagger_episodes", "jc_estimator", "reset_each_iteration", "cost_mode")}
   flags["total_samples"] = None if samples is None else int(samples)
   config = presets.resolve(env=args.env, preset=args.preset, config_file=args.config, flags=flags).config
   for name, values in axes.items():  # each grid point must itself be a valid config

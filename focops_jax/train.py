@@ -119,7 +119,7 @@ class Trainer:
 def make_train(cfg: TrainConfig, env: Any = None) -> Trainer:
   if env is None:
     overrides = {} if cfg.cost_gamma is None else {"cost_discount": cfg.cost_gamma}
-    env = envs.make_env(cfg.env, physics=cfg.physics, **overrides)
+    env = envs.make_env(cfg.env, physics=cfg.physics, cost_mode=cfg.cost_mode, **overrides)
   envs.check_env(env)
   cost_gamma = float(env.cost_discount)
   if cfg.cost_gamma is not None and abs(cfg.cost_gamma - cost_gamma) > 1e-12:

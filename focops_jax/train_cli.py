@@ -17,7 +17,7 @@ from typing import Annotated, Any, Optional
 import tyro
 
 from focops_jax import interrupt, presets, runner
-from focops_jax.config import FIELD_HELP, TrainConfig, cost_statistic
+from focops_jax.config import FIELD_HELP, TrainConfig, bound_unit, cost_statistic
 from focops_jax.flags import check_count
 from focops_jax.runner import EXIT_NONFINITE
 
@@ -159,7 +159,8 @@ def train(plan: TrainPlan) -> int:
   chunk = runner.chunk_size(total, args.progress_every, args.checkpoint_every, done)
   print(f"{config.algo} on {config.env}: {total} iterations x {config.batch_size} samples "
         f"({config.num_envs} envs x {config.unroll_length} steps), device {metadata.device_name()}, "
-        f"b = {threshold:g} -> {run_dir}; return and cost: means of the last 100 finished episodes", flush=True)
+        f"b = {threshold:g} on the {bound_unit(env.threshold_is_discounted, env.cost_discount, config.cost_mode)} "
+        f"-> {run_dir}; return and cost: means of the last 100 finished episodes", flush=True)
   sinks = logging_sinks.open_sinks(run_dir, logging_sinks.options_from(args), dataclasses.asdict(config),
                                    history=outputs.concat_metrics(history) if history else None)
   print(f"{'iter':>6} {'samples':>10} {'return':>10} {'cost':>9} {'nu':>7} {'kl':>8} {'epochs':>6} {'samples/s':>10}",
