@@ -11,6 +11,7 @@ import dataclasses
 import difflib
 from typing import Iterable
 
+from envs_mjx import quiet_imports  # noqa: F401  (first: MJX without the notices of its optional parts)
 from envs_mjx.base import SafeMjxEnv, TaskConfig
 from envs_mjx.registry import TASKS as _REGISTRY, register
 from envs_mjx.wrappers import EPISODE_STAT_KEYS, SafeEpisodeWrapper

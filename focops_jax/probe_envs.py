@@ -20,6 +20,7 @@ tasks, and carries `cost_threshold`, `cost_discount`, `threshold_is_discounted`.
 
 from __future__ import annotations
 
+from envs_mjx import quiet_imports  # noqa: F401,I001  (before brax, which imports MJX: without its notices)
 import jax
 import jax.numpy as jnp
 from brax.envs.base import Env, State

@@ -14,3 +14,4 @@ def test_train_on_a_probe_env_from_a_fresh_interpreter(tmp_path):
       capture_output=True, text=True, timeout=300, cwd=os.path.dirname(os.path.dirname(__file__)))
   assert done.returncode == 0, done.stderr[-2000:]
   assert (out / "metrics.csv").exists() and (out / "params.npz").exists()
+  assert "Failed to import" not in done.stdout + done.stderr  # mujoco.mjx's notices of its optional warp backend
