@@ -67,12 +67,24 @@ def versions() -> dict[str, str]:
   return found
 
 
+def _read_umask() -> int:
+  umask = os.umask(0o022)  # the only way to read it is to set it: put it straight back
+  os.umask(umask)
+  return umask
+
+
+# Read once, at import, while the process is still single-threaded (os.umask is process-wide).
+_UMASK = _read_umask()
+
+
 def write_atomic(path: str, text: str) -> None:
-  """Write via a temp file in the same folder and rename, so a crash never leaves half a file."""
+  """Write via a temp file in the same folder and rename, so a crash never leaves half a file. The file gets
+  the mode an ordinary `open` would give it (0666 less the umask), not mkstemp's private 0600."""
   folder = os.path.dirname(os.path.abspath(path))
   os.makedirs(folder, exist_ok=True)
   fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=os.path.basename(path))
   try:
+    os.fchmod(fd, 0o666 & ~_UMASK)
     with os.fdopen(fd, "w") as f:
       f.write(text)
     os.replace(tmp, path)

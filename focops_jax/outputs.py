@@ -84,13 +84,28 @@ def metrics_table(metrics: Mapping[str, Any]) -> tuple[list[str], np.ndarray]:
   return columns, rows
 
 
+def csv_number(value: Any) -> str:
+  """A number as CSV text: integers (and whole floats) as integers; a float32 (a traced hyperparameter, a
+  metric of the compiled program) as the shortest decimal that reads back to it, so 3e-4 is 0.0003 and 0.99
+  is 0.99, not 0.00030000001 and 0.99000001; any other float (a statistic computed from float32 data, a
+  value as typed) to 8 significant digits."""
+  value = np.asarray(value)[()]
+  if np.issubdtype(value.dtype, np.integer):
+    return str(int(value))
+  number = float(value)
+  if number.is_integer() and abs(number) < 2**53:
+    return str(int(number))
+  return str(value) if value.dtype == np.float32 else f"{number:.8g}"
+
+
 def write_metrics(run_dir: str, metrics: Mapping[str, Any]) -> None:
   columns, rows = metrics_table(metrics)
+  values = [np.asarray(metrics[c]) for c in columns]  # each column in its own dtype, for `csv_number`
   buffer = io.StringIO()
   writer = csv.writer(buffer)
   writer.writerow(["iteration"] + columns)
-  for i, row in enumerate(rows):
-    writer.writerow([i + 1] + [f"{x:.8g}" for x in row])
+  for i in range(len(rows)):
+    writer.writerow([i + 1] + [csv_number(column[i]) for column in values])
   write_atomic(os.path.join(run_dir, "metrics.csv"), buffer.getvalue())
   write_json(os.path.join(run_dir, "metrics.json"), {c: rows[:, j].tolist() for j, c in enumerate(columns)})
 

@@ -291,7 +291,7 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
   if out_dir is not None:
     write_tidy_csv(os.path.join(out_dir, "results.csv"), config, points, result.hparams, metrics)
     write_summary(os.path.join(out_dir, "summary.csv"), config, result.hparams, metrics, result.failures,
-                  trainer.env.threshold_is_discounted)
+                  trainer.env.threshold_is_discounted, swept=[*axes, "seed"])
     plot_sweep(os.path.join(out_dir, "curves.png"), config, points, metrics, float(base.cost_threshold),
                trainer.env.threshold_is_discounted)
     outputs.write_json(os.path.join(out_dir, "sweep.json"), outputs.run_manifest(config, {

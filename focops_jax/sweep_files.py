@@ -10,14 +10,16 @@ import numpy as np
 
 from focops_jax import metadata
 from focops_jax.config import TRACED_FIELDS, TrainConfig, cost_statistic
+from focops_jax.outputs import csv_number
 from focops_jax.stats import last_episodes_mean
 
 
-def hparam_rows(base: Any, points: Sequence[Mapping[str, Any]]) -> list[dict[str, float]]:
-  """Every traced hyperparameter of each run: the base config's, with the point's values over it."""
+def hparam_rows(base: Any, points: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+  """Every traced hyperparameter of each run: the base HParams' (float32 scalars, written by `csv_number` as
+  the decimals they hold), with the point's values (as given) over it."""
   rows = []
   for point in points:
-    row = {name: float(np.asarray(getattr(base, name))) for name in TRACED_FIELDS}
+    row = {name: np.asarray(getattr(base, name))[()] for name in TRACED_FIELDS}
     row.update({k: float(v) for k, v in point.items()})
     row["seed"] = int(point["seed"])
     rows.append(row)
@@ -39,31 +41,35 @@ def write_tidy_csv(path: str, config: TrainConfig, points, hparams,
   for block in blocks:
     num_runs, num_iterations = block["samples"].shape
     for index in range(min(num_runs, len(points) - run)):
-      head = [run, config.env, config.algo] + [_fmt(hparams[run][name]) for name in TRACED_FIELDS]
+      head = [run, config.env, config.algo] + [csv_number(hparams[run][name]) for name in TRACED_FIELDS]
       for it in range(num_iterations):
-        writer.writerow(head + [it + 1] + [_fmt(block[name][index, it]) for name in metric_names])
+        writer.writerow(head + [it + 1] + [csv_number(block[name][index, it]) for name in metric_names])
       run += 1
   metadata.write_atomic(path, buffer.getvalue())
 
 
 def write_summary(path: str, config: TrainConfig, hparams: Sequence[Mapping[str, float]],
                   metrics: Mapping[str, np.ndarray], failures: Sequence[Mapping[str, Any]],
-                  threshold_is_discounted: bool) -> None:
-  """One row per run: the last-100-episode return and cost, the final nu, and whether it stayed finite."""
+                  threshold_is_discounted: bool, swept: Sequence[str]) -> None:
+  """One row per run: the last-100-episode return and cost, the final nu, and whether it stayed finite. The
+  `swept` columns (the grid's axes and the seed) come first, beside the results; the other hyperparameters,
+  the same in every row, after them."""
   cost_key = cost_statistic(threshold_is_discounted, "episode_")
+  rest = [name for name in TRACED_FIELDS if name not in swept]
   buffer = io.StringIO()
   writer = csv.writer(buffer)
-  writer.writerow(["run", "env", "algo"] + list(TRACED_FIELDS) +
-                  ["last100_return", "last100_cost", "final_nu", "samples", "status"])
+  writer.writerow(["run", *swept, "last100_return", "last100_cost", "final_nu", "samples", "status", "env", "algo",
+                   *rest])
   m = metrics
   status = {f["run"]: f"nonfinite at iteration {f['iteration']}: {'+'.join(f['quantities'])}"
             for f in failures}
   for run in range(m["samples"].shape[0]):
     episodes = m["episodes_finished"][run]
-    writer.writerow([run, config.env, config.algo] + [_fmt(hparams[run][n]) for n in TRACED_FIELDS] + [
-        _fmt(last_episodes_mean(m["episode_return"][run], episodes)),
-        _fmt(last_episodes_mean(m[cost_key][run], episodes)),
-        _fmt(m["nu"][run, -1]), int(m["samples"][run, -1]), status.get(run, "ok")])
+    writer.writerow([run, *[csv_number(hparams[run][n]) for n in swept],
+                     csv_number(last_episodes_mean(m["episode_return"][run], episodes)),
+                     csv_number(last_episodes_mean(m[cost_key][run], episodes)),
+                     csv_number(m["nu"][run, -1]), int(m["samples"][run, -1]), status.get(run, "ok"),
+                     config.env, config.algo, *[csv_number(hparams[run][n]) for n in rest]])
   metadata.write_atomic(path, buffer.getvalue())
 
 
@@ -83,7 +89,3 @@ def plot_sweep(path: str, config: TrainConfig, points: Sequence[Mapping[str, Any
   plot_sweep_curves(m["samples"][0], series, path, threshold=threshold,
                     cost_label=cost_key.replace("_", " "), title=f"{config.algo} on {config.env}")
 
-
-def _fmt(value: Any) -> str:
-  value = float(value)
-  return repr(int(value)) if value.is_integer() and abs(value) < 2**53 else f"{value:.8g}"

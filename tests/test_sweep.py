@@ -78,6 +78,19 @@ def test_tidy_csv_has_a_row_per_run_and_iteration_with_every_hyperparameter(swep
   assert len(summary) == 8 and float(summary[2]["nu_max"]) == result.points[2]["nu_max"]
 
 
+def test_csvs_hold_the_values_set_and_summary_puts_the_swept_columns_first(swept):
+  _, out = swept
+  with open(os.path.join(out, "results.csv")) as f:
+    row = next(csv.DictReader(f))
+  with open(os.path.join(out, "summary.csv")) as f:
+    header, first = list(csv.reader(f))[:2]
+  summary = dict(zip(header, first))
+  for values in (row, summary):  # the float32 HParams as the decimals set, not 0.99000001 / 0.00030000001
+    assert (values["gamma"], values["policy_lr"], values["l2_coef"], values["lam"]) == ("0.99", "0.0003", "0.001",
+                                                                                        "0.5")
+  assert header[:4] == ["run", "lam", "nu_max", "seed"]
+
+
 def test_progress_reports_the_summary_statistic_of_the_iterations_so_far(swept):
   result, _ = swept
   lines = [line for line in PROGRESS if line.startswith("group 1/1 iter ")]
@@ -107,7 +120,7 @@ def test_last_episodes_mean_weights_iterations_by_their_episode_counts():
     (dict(nu_max="-inf"), "--nu-max"),
     (dict(delta="0.01,,0.02"), "--delta"),
     (dict(seeds="-2"), "--seeds"),
-    (dict(samples="many"), "--samples"),
+    (dict(total_samples="many"), "--total-samples"),
     (dict(axis=("bogus=1",)), "--axis"),
     (dict(env="no-such-env"), "unknown env"),
     (dict(num_envs=3, minibatch_size=100), "must divide"),
@@ -119,7 +132,7 @@ def test_bad_sweep_flags_fail_with_the_flag_named(flags, message):
 
 def test_sweep_plan_parses_a_paper_style_grid():
   config, axes, seeds = sweep_plan(SweepArgs(env="hopper-speed", lam="0.1,1.5", nu_max="1,inf", seeds="3",
-                                             samples="1e6"))
+                                             total_samples="1e6"))
   assert axes == {"lam": (0.1, 1.5), "nu_max": (1.0, float("inf"))}
   assert seeds == (0, 1, 2) and config.total_samples == 1_000_000
 
