@@ -5,7 +5,11 @@ and so need a recompile; its *traced* fields (`TRACED_FIELDS`) become `HParams`,
 the compiled program takes as an argument, so a grid of them can be `jax.vmap`-ed in one compile.
 
 Each field is declared once, in `TrainConfig`: its type, default, range rule (focops_jax/field_rules.py),
-`--help` text and whether it is traced; `HParams`, `TRACED_FIELDS`, `FIELD_HELP` and the checks derive from it.
+`--help` text, whether it is traced and which algorithms use it; `HParams`, `TRACED_FIELDS`, `FIELD_HELP`,
+the checks and the CLI's warning about a flag the chosen algorithm ignores derive from it.
+
+Importing this module does not import JAX (`HParams`, a flax pytree, is built on first use), so the command
+line can read and check a config before the heavy imports.
 
 Defaults are Table 3 of the supplement's FOCOPS column for the speed-limit tasks; `paper_config(env,
 algo=...)` applies each algorithm's Table 3 column (`ALGORITHM_SETTINGS`) and G.2.2 for the circle tasks.
@@ -16,11 +20,10 @@ comment says which default we take and why.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+import functools
+from typing import Any, Iterable, Mapping
 
-import jax
-import jax.numpy as jnp
-from flax import struct
+import numpy as np
 
 from focops_jax.field_rules import (BOOL, CLOSED_UNIT, FINITE, FINITE_NON_NEGATIVE, FINITE_POSITIVE, NON_NEGATIVE,
                                     OPEN_UNIT, POSITIVE, POSITIVE_INT, SEED, SIZES, UNIT, Rule, check, one_of,
@@ -35,16 +38,25 @@ VALUE_LOSSES = ("mse", "half_mse")
 # runs recorded before them keep their identity and one at another value differs (`identity_fields`).
 LATER_FIELDS: dict[str, Any] = {"physics": "gym", "jc_estimator": "finished_episodes", "reset_each_iteration": False}
 
+# The algorithms a field matters to, where not all (focops_jax/algos/): the first-order ones run minibatch
+# epochs, the second-order ones a conjugate-gradient step and a line search, the Lagrangian ones step nu.
+FIRST_ORDER = ("focops", "ppo", "ppo_lagrangian")
+SECOND_ORDER = ("trpo_lagrangian", "cpo")
+LAGRANGIAN = ("focops", "ppo_lagrangian", "trpo_lagrangian")
 
-def _field(default: Any, rule: Rule | None, help: str, *, traced: bool = False) -> Any:
+
+def _field(default: Any, rule: Rule | None, help: str, *, traced: bool = False,
+           algos: tuple[str, ...] | None = None) -> Any:
   """A TrainConfig field: its default, its range rule (None: checked in `__post_init__`), its one-line
-  `--help` text (what the field is; the comment above it says why the default is what it is), traced or not."""
-  return dataclasses.field(default=default, metadata={"check": rule, "help": help, "traced": traced})
+  `--help` text (what the field is; the comment above it says why the default is what it is), traced or not,
+  and the algorithms whose update reads it (None: all)."""
+  return dataclasses.field(default=default, metadata={"check": rule, "help": help, "traced": traced,
+                                                      "algos": algos})
 
 
-def _traced(default: Any, rule: Rule | None, help: str) -> Any:
+def _traced(default: Any, rule: Rule | None, help: str, *, algos: tuple[str, ...] | None = None) -> Any:
   """A traced field: an `HParams` leaf, float32 (int32 for an int field), varied without a recompile."""
-  return _field(default, rule, help, traced=True)
+  return _field(default, rule, help, traced=True, algos=algos)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,17 +66,19 @@ class TrainConfig:
 
   # ---- static: shapes and program structure ----
   total_samples: int = _field(1_000_000, POSITIVE_INT,
-      "Env steps over the whole run (iterations = total_samples // (num_envs * unroll_length)).")
+      "Env steps over the whole run, 1000000 or 1e6; rounded down to whole iterations of num_envs * "
+      "unroll_length samples.")
   # 32 x 64 = 2048 = Table 3's batch. 32 envs keep a GPU busier than the original's single env while the
   # 64-step unroll still spans many env steps per episode segment; GAE bootstraps at the unroll end, as the
   # original does at its batch end.
   num_envs: int = _field(32, POSITIVE_INT,
-      "Parallel envs per run; batch N = num_envs * unroll_length (Table 3: 2048).")
+      "Parallel envs per run; the batch is num_envs * unroll_length (Table 3's N = 2048: the paper preset "
+      "runs 32 envs x 64 steps).")
   unroll_length: int = _field(64, POSITIVE_INT, "Steps each env takes per iteration before the update.")
   minibatch_size: int = _field(64, POSITIVE_INT,
-      "Samples per minibatch of the first-order epochs (Table 3: 64); must divide the batch.")
+      "Samples per minibatch of the first-order epochs (Table 3: 64); must divide the batch.", algos=FIRST_ORDER)
   num_epochs: int = _field(10, POSITIVE_INT,
-      "Passes over the batch per iteration, first-order algorithms (Table 3: 10).")
+      "Passes over the batch per iteration, first-order algorithms (Table 3: 10).", algos=FIRST_ORDER)
   hidden_sizes: tuple[int, ...] = _field((64, 64), SIZES,
       "Hidden layer widths of the policy and both critics (tanh), e.g. 64 64.")
   obs_clip: float = _field(5.0, POSITIVE, "Normalised observations are clipped to +-obs_clip (original code: 5).")
@@ -124,29 +138,35 @@ class TrainConfig:
   # Second-order algorithms (TRPO-L, CPO), Table 3: CG iterations, line-search steps, and the critic steps
   # per update. The critics take `critic_iterations` full-batch Adam steps (Table 3's "80 iterations for
   # training value net", minibatch N/A); first-order algorithms take one step per minibatch instead.
-  cg_iterations: int = _field(10, POSITIVE_INT, "Conjugate-gradient iterations, TRPO-L / CPO (Table 3: 10).")
-  backtrack_iterations: int = _field(10, POSITIVE_INT, "Line-search steps, TRPO-L / CPO (Table 3: 10).")
-  critic_iterations: int = _field(80, POSITIVE_INT, "Full-batch critic steps per update, TRPO-L / CPO (Table 3: 80).")
+  cg_iterations: int = _field(10, POSITIVE_INT, "Conjugate-gradient iterations, TRPO-L / CPO (Table 3: 10).",
+                              algos=SECOND_ORDER)
+  backtrack_iterations: int = _field(10, POSITIVE_INT, "Line-search steps, TRPO-L / CPO (Table 3: 10).",
+                                     algos=SECOND_ORDER)
+  critic_iterations: int = _field(80, POSITIVE_INT, "Full-batch critic steps per update, TRPO-L / CPO (Table 3: 80).",
+                                  algos=SECOND_ORDER)
 
   # ---- traced: HParams ----
   gamma: float = _traced(0.99, UNIT, "Reward discount gamma (Table 3: 0.99).")
   gae_lambda: float = _traced(0.95, CLOSED_UNIT, "GAE lambda of the reward advantages (Table 3: 0.95).")
   cost_gae_lambda: float = _traced(0.95, CLOSED_UNIT, "GAE lambda of the cost advantages (Table 3: 0.95).")
   lam: float = _traced(1.5, POSITIVE.says("(temperature lambda) must be > 0"),
-      "Temperature lambda of Eq. (7), FOCOPS (Table 3: 1.5; circle tasks 1.0).")
+      "Temperature lambda of Eq. (7), FOCOPS (Table 3: 1.5; circle tasks 1.0).", algos=("focops",))
   delta: float = _traced(0.02, POSITIVE.says("(trust-region bound) must be > 0"),
-      "Trust-region bound delta: the epochs stop when the batch-mean KL exceeds it (Table 3: 0.02).")
+      "Trust-region bound delta: FOCOPS's epochs stop when the batch-mean KL exceeds it; TRPO-L's and CPO's "
+      "step bound (Table 3: 0.02; TRPO-L, CPO 0.01).", algos=("focops", *SECOND_ORDER))
   # None: eta = delta, Algorithm 2's gate 1[KL <= delta]. The original code has a separate --eta whose
   # default 0.02 equals its default delta, so both agree on the speed tasks; on the circle tasks
   # (delta = 0.04) only the paper says what the gate is.
   eta: float | None = _traced(None, or_none(POSITIVE),
-      "Per-sample gate of Algorithm 2: a sample's gradient counts while its KL <= eta; unset = delta.")
-  nu_init: float = _traced(0.0, None, "Initial Lagrange multiplier nu.")
+      "Per-sample gate of Algorithm 2: a sample's gradient counts while its KL <= eta; unset = delta.",
+      algos=("focops",))
+  nu_init: float = _traced(0.0, None, "Initial Lagrange multiplier nu.", algos=LAGRANGIAN)
   nu_max: float = _traced(2.0, NON_NEGATIVE,
-      "Upper end of nu's projection [0, nu_max] (Table 3: 2; PPO-L 1); inf = no cap.")
+      "Upper end of nu's projection [0, nu_max] (Table 3: 2; PPO-L 1); inf = no cap.", algos=LAGRANGIAN)
   nu_lr: float = _traced(0.01, FINITE_NON_NEGATIVE,
-      "nu's step size alpha_nu on J_C-hat - b (Eq. (13); Table 3: 0.01).")
-  policy_lr: float = _traced(3e-4, FINITE_NON_NEGATIVE, "Policy Adam learning rate (Table 3: 3e-4).")
+      "nu's step size alpha_nu on J_C-hat - b (Eq. (13); Table 3: 0.01).", algos=LAGRANGIAN)
+  policy_lr: float = _traced(3e-4, FINITE_NON_NEGATIVE, "Policy Adam learning rate (Table 3: 3e-4).",
+                             algos=FIRST_ORDER)
   value_lr: float = _traced(3e-4, FINITE_NON_NEGATIVE, "Reward and cost critic Adam learning rate (Table 3: 3e-4).")
   # Original code: 1e-3 (with the unhalved MSE above); Table 3 says 3e-3. We take the code's pair, the
   # executable description of the experiments; pass l2_coef=3e-3, value_loss="half_mse" for the table's.
@@ -154,20 +174,23 @@ class TrainConfig:
       "L2 penalty on the critics' parameters (original code: 1e-3; Table 3: 3e-3).")
   # Original code: clip_grad_norm_(policy, 40); the paper does not mention clipping. inf disables.
   max_grad_norm: float = _traced(40.0, POSITIVE.says("must be > 0 (inf disables clipping)"),
-      "Global-norm clip of the policy gradient (original code: 40); inf disables.")
+      "Global-norm clip of the policy gradient (original code: 40); inf disables.", algos=FIRST_ORDER)
   init_log_std: float = _traced(-0.5, FINITE,
       "Initial state-independent log std of the Gaussian policy (Table 3: -0.5; TRPO-L -1).")
   cost_threshold: float | None = _traced(None, or_none(FINITE_NON_NEGATIVE),
       "Cost bound b; unset = the task's default (docs/envs.md).")
-  clip_ratio: float = _traced(0.2, OPEN_UNIT, "PPO / PPO-L clip epsilon of Eq. (27) (Table 3: 0.2).")
+  clip_ratio: float = _traced(0.2, OPEN_UNIT, "PPO / PPO-L clip epsilon of Eq. (27) (Table 3: 0.2).",
+                              algos=("ppo", "ppo_lagrangian"))
   cg_damping: float = _traced(0.01, FINITE_NON_NEGATIVE,
-      "TRPO-L / CPO damping added to the Fisher matrix in CG (Table 3: 0.01).")
-  backtrack_coeff: float = _traced(0.8, OPEN_UNIT, "TRPO-L / CPO line-search step ratio (Table 3: 0.8).")
+      "TRPO-L / CPO damping added to the Fisher matrix in CG (Table 3: 0.01).", algos=SECOND_ORDER)
+  backtrack_coeff: float = _traced(0.8, OPEN_UNIT, "TRPO-L / CPO line-search step ratio (Table 3: 0.8).",
+                                   algos=SECOND_ORDER)
   # CPO's unit conversion from the per-sample cost surrogate to J_C (the env's unit, that of J_C-hat and b).
   # None: (1 - gamma_C^T) / (1 - gamma_C) with T the env's episode length where the threshold is
   # discounted (sum of gamma_C^t over an episode), T where it is not (safety-starter-agents' EpLen rescale).
   cost_horizon: float | None = _traced(None, or_none(FINITE_POSITIVE),
-      "CPO: converts the per-sample cost surrogate to J_C's unit; unset = from the episode length.")
+      "CPO: converts the per-sample cost surrogate to J_C's unit; unset = from the episode length.",
+      algos=("cpo",))
   seed: int = _traced(0, SEED, "Random seed of the run (init, env resets, minibatch order).")
 
   def __post_init__(self):
@@ -184,10 +207,7 @@ class TrainConfig:
     import envs_mjx
     check(self.physics == "gym" or self.env in envs_mjx.names(), "physics",
           f"must be 'gym' for {self.env!r} (only the MJX tasks have physics profiles)", self.physics)
-    for field in dataclasses.fields(self):  # each field's own rule, in declaration order
-      rule, value = field.metadata["check"], getattr(self, field.name)
-      if rule is not None:
-        check(rule.ok(value), field.name, rule.requirement, value)
+    check_fields({field.name: getattr(self, field.name) for field in dataclasses.fields(self)})
     # The rules between fields.
     if self.batch_size % self.minibatch_size:
       raise ValueError(f"TrainConfig.minibatch_size={self.minibatch_size} must divide the batch size "
@@ -223,7 +243,9 @@ class TrainConfig:
         values["cost_threshold"] = envs.default_cost_threshold(self.env)
     if values["cost_horizon"] is None:
       values["cost_horizon"] = self._default_cost_horizon(env)
-    return HParams(**{name: jnp.asarray(value, _TRACED_DTYPES[name]) for name, value in values.items()})
+    import jax.numpy as jnp
+
+    return _hparams_class()(**{name: jnp.asarray(value, _TRACED_DTYPES[name]) for name, value in values.items()})
 
   def replace(self, **changes) -> TrainConfig:
     return dataclasses.replace(self, **changes)
@@ -248,15 +270,44 @@ class TrainConfig:
 # Derived from the declarations above. HParams' leaves are stored by name in checkpoints: its field order is
 # TrainConfig's traced fields' order (tests/test_focops_config.py pins it).
 TRACED_FIELDS = tuple(field.name for field in dataclasses.fields(TrainConfig) if field.metadata["traced"])
-_TRACED_DTYPES = {field.name: jnp.int32 if field.type in ("int", int) else jnp.float32
+_TRACED_DTYPES = {field.name: np.int32 if field.type in ("int", int) else np.float32
                   for field in dataclasses.fields(TrainConfig) if field.metadata["traced"]}
 FIELD_HELP: dict[str, str] = {field.name: field.metadata["help"] for field in dataclasses.fields(TrainConfig)}
+_FIELDS = {field.name: field for field in dataclasses.fields(TrainConfig)}
 
-HParams = type("HParams", (struct.PyTreeNode,), {
-    "__module__": __name__, "__qualname__": "HParams",
-    "__doc__": "Traced hyper-parameters (TrainConfig's traced fields, in their order): float32 scalars, except "
-               "`seed` (int32). Build with `TrainConfig.hparams()`.",
-    "__annotations__": {name: jax.Array for name in TRACED_FIELDS}})
+
+@functools.cache
+def _hparams_class() -> type:
+  import jax
+  from flax import struct
+
+  return type("HParams", (struct.PyTreeNode,), {
+      "__module__": __name__, "__qualname__": "HParams",
+      "__doc__": "Traced hyper-parameters (TrainConfig's traced fields, in their order): float32 scalars, except "
+                 "`seed` (int32). Build with `TrainConfig.hparams()`.",
+      "__annotations__": {name: jax.Array for name in TRACED_FIELDS}})
+
+
+def __getattr__(name: str) -> Any:
+  # `from focops_jax.config import HParams`: the class, built (and JAX imported) on first use.
+  if name == "HParams":
+    return _hparams_class()
+  raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def check_fields(values: Mapping[str, Any]) -> None:
+  """Each named field's own range rule, in declaration order (`TrainConfig` runs it on every field; the
+  command line on the values it was given, before anything heavy is imported). Raises ValueError."""
+  for name, field in _FIELDS.items():
+    rule = field.metadata["check"]
+    if name in values and rule is not None:
+      check(rule.ok(values[name]), name, rule.requirement, values[name])
+
+
+def ignored_by(algo: str, names: Iterable[str]) -> list[str]:
+  """The fields among `names` that `algo`'s update never reads (their declaration's `algos`)."""
+  return [name for name in names if _FIELDS[name].metadata["algos"] is not None
+          and algo not in _FIELDS[name].metadata["algos"]]
 
 
 def gate_bound(eta: float | None, delta: float) -> float:

@@ -32,3 +32,20 @@ def commands(builtin: Iterable[str] = ()) -> dict[str, metadata.EntryPoint]:
 def run(entry: metadata.EntryPoint, argv: Sequence[str]) -> int:
   command: Callable[..., int] = entry.load()
   return command(list(argv), prog=f"focops {entry.name}")
+
+
+def describe(entry: metadata.EntryPoint) -> str:
+  """A line for `focops --help`: the first sentence of the target's module docstring (loading it: --help only)."""
+  try:
+    import importlib
+
+    doc = importlib.import_module(entry.module).__doc__ or ""
+  except Exception as error:  # a broken plugin still gets its line in the list, and says why
+    return f"({entry.value}: cannot be loaded: {error})"
+  return first_sentence(doc) or entry.value
+
+
+def first_sentence(doc: str | None) -> str:
+  """A docstring's opening, up to its first colon or full stop: a command's line in `focops --help`."""
+  text = " ".join((doc or "").split())
+  return text.split(": ")[0].split(". ")[0].rstrip(".")

@@ -17,9 +17,9 @@ import math
 import tomllib
 import types
 import typing
-from typing import Any, Mapping
+from typing import Any, Iterable, Mapping
 
-from focops_jax.config import TrainConfig, paper_config
+from focops_jax.config import TrainConfig, check_fields, ignored_by, paper_config
 
 DEFAULT_ENV = "hopper-speed"
 DEFAULT_PRESET = "paper"
@@ -103,11 +103,28 @@ def resolve(*, env: str | None = None, preset: str | None = None, config_file: s
   name = preset if preset is not None else file_preset if file_preset is not None else DEFAULT_PRESET
   check_preset(name, "--preset" if preset is not None else f"{config_file}: preset")
   chosen = {**file_values, **flags}
+  check_fields(chosen)  # the values' own rules first: a bad one is refused before the task registry loads MJX
   if env is not None:
     chosen["env"] = env
   chosen.setdefault("env", DEFAULT_ENV)
   config = preset_config(name, **chosen)
   return Resolved(config=config, preset=name, config_file=config_file, file_values=file_values)
+
+
+def warnings_for(config: TrainConfig, given: Iterable[str], samples_flag: str = "--total-samples") -> list[str]:
+  """What a command says, one line each, about the config it resolved: the flags in `given` (TrainConfig
+  field names set on its command line) that the algorithm never reads, and a sample budget that is not a
+  whole number of iterations (the run stops at the last whole one)."""
+  lines = []
+  ignored = ignored_by(config.algo, given)
+  if ignored:
+    lines.append(f"{config.algo} does not use {', '.join('--' + name.replace('_', '-') for name in ignored)}: "
+                 "ignored")
+  if config.total_samples % config.batch_size:
+    lines.append(f"{samples_flag} {config.total_samples:,} is rounded down to whole iterations: "
+                 f"{config.num_iterations} x {config.batch_size:,} = {config.num_iterations * config.batch_size:,} "
+                 "samples")
+  return lines
 
 
 def read_config_file(path: str) -> dict[str, Any]:

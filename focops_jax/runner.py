@@ -25,10 +25,9 @@ import jax
 import numpy as np
 
 from focops_jax import checkpoint, interrupt, outputs
-
-# Exit code of a job whose run became non-finite (frozen there; the last good checkpoint is kept). A stop
-# on a signal exits with interrupt.EXIT_STOPPED.
-EXIT_NONFINITE = 3
+# Exit code of a job whose run became non-finite (frozen there; the last good checkpoint is kept), beside the
+# commands' other codes; a stop on a signal exits with interrupt.EXIT_STOPPED.
+from focops_jax.flags import EXIT_NONFINITE  # noqa: F401
 
 
 @dataclasses.dataclass(frozen=True)

@@ -6,15 +6,13 @@ The grid itself runs in focops_jax/sweep.py (`run_sweep`), on focops_jax/runner.
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
 import sys
 from typing import Optional
 
-from focops_jax import interrupt, presets
+from focops_jax import flags, interrupt, presets
 from focops_jax.config import TrainConfig
-from focops_jax.flags import check_count
-from focops_jax.runner import EXIT_NONFINITE
+from focops_jax.flags import EXIT_NONFINITE, check_count
 
 
 @dataclasses.dataclass(frozen=True)
@@ -45,8 +43,10 @@ class SweepArgs:
   """Any other traced hyperparameter, as NAME=v1,v2 (e.g. eta=0.01,0.02)."""
   seeds: str = "1"
   """A count (10 = seeds 0..9) or a list (0,3,7)."""
-  samples: Optional[str] = None
-  """Samples per run (default 1e6, or the --config file's total_samples)."""
+  total_samples: Optional[flags.Samples] = None
+  """Samples per run, 1000000 or 1e6 (default 1e6, or the --config file's total_samples); as focops train's."""
+  samples: Optional[flags.Samples] = None
+  """Deprecated: the old name of --total-samples (still read, with a warning)."""
   num_envs: Optional[int] = None
   """Parallel envs per run (default: the preset's or the --config file's)."""
   unroll_length: Optional[int] = None
@@ -102,26 +102,33 @@ def sweep_plan(args: SweepArgs) -> tuple[TrainConfig, dict[str, tuple[float, ...
       raise ValueError(f"--axis: {name} is given twice")
     axes[name] = grid.parse_number_list(f"--axis {name}", values, allow_inf=True)
   seeds = grid.parse_seeds("--seeds", args.seeds)
-  samples = None
-  if args.samples is not None:
-    try:
-      samples = float(args.samples)
-    except ValueError:
-      raise ValueError(f"--samples: expected a number like 1e6, got {args.samples!r}") from None
-    if not (math.isfinite(samples) and samples > 0 and samples.is_integer()):
-      raise ValueError(f"--samples: expected a positive whole number, got {args.samples!r}")
-  flags = {k: getattr(args, k) for k in ("algo", "physics", "num_envs", "unroll_length", "minibatch_size",
+  given = {k: getattr(args, k) for k in ("algo", "physics", "num_envs", "unroll_length", "minibatch_size",
                                          "stagger_episodes", "jc_estimator", "reset_each_iteration")}
-  flags["total_samples"] = None if samples is None else int(samples)
-  config = presets.resolve(env=args.env, preset=args.preset, config_file=args.config, flags=flags).config
+  given["total_samples"] = _total_samples(args)
+  config = presets.resolve(env=args.env, preset=args.preset, config_file=args.config, flags=given).config
   for name, values in axes.items():  # each grid point must itself be a valid config
     for value in values:
       config.replace(**{name: value})
+  for line in presets.warnings_for(config, [*axes, *(k for k, v in given.items() if v is not None)]):
+    flags.warn("focops sweep", line)
   check_count("--progress-every", args.progress_every, 1)
   check_count("--checkpoint-every", args.checkpoint_every, 0)
   if args.runs_per_group is not None:
     check_count("--runs-per-group", args.runs_per_group, 1)
   return config, axes, seeds
+
+
+def _total_samples(args: SweepArgs) -> int | None:
+  """--total-samples, or the deprecated --samples (the same number; both given, they must agree). The
+  values may be text where SweepArgs is built in code: read as on the command line."""
+  total = None if args.total_samples is None else flags.parse_samples("--total-samples", args.total_samples)
+  if args.samples is None:
+    return total
+  flags.warn("focops sweep", "--samples is deprecated: use --total-samples (the same number, as focops train's)")
+  old = flags.parse_samples("--samples", args.samples)
+  if total is not None and total != old:
+    raise ValueError(f"--samples {old} and --total-samples {total} disagree: give --total-samples only")
+  return old
 
 
 def sweep_out_dir(args: SweepArgs, config: TrainConfig) -> str:

@@ -12,29 +12,45 @@ import math
 import os
 import sys
 import time
-from typing import Annotated, Any, Optional
+import typing
+from typing import TYPE_CHECKING, Annotated, Any, Optional, Sequence
 
 import tyro
 
-from focops_jax import interrupt, presets, runner
+from focops_jax import flags, interrupt, presets
 from focops_jax.config import FIELD_HELP, TrainConfig, cost_statistic
-from focops_jax.flags import check_count
-from focops_jax.runner import EXIT_NONFINITE
+from focops_jax.flags import EXIT_NONFINITE, check_count
+
+if TYPE_CHECKING:
+  from focops_jax import runner
 
 # Every TrainConfig field except `env` becomes an optional flag; unset flags keep the preset's or the config
 # file's value (focops_jax/presets.py).
 _OVERRIDABLE = [f for f in dataclasses.fields(TrainConfig) if f.name != "env"]
+_FLAG_TYPES = {"total_samples": flags.Samples}  # fields whose flag reads more than their type: 1e6 samples
 
 
 def _field_type(field: dataclasses.Field) -> Any:
   # config.py uses postponed annotations: resolve the string in that module's namespace.
   kind = field.type
-  return eval(kind, vars(sys.modules[TrainConfig.__module__])) if isinstance(kind, str) else kind
+  kind = eval(kind, vars(sys.modules[TrainConfig.__module__])) if isinstance(kind, str) else kind
+  args = [a for a in typing.get_args(kind) if a is not type(None)]
+  return args[0] if len(args) == 1 and type(None) in typing.get_args(kind) else kind  # X | None -> X
+
+
+def _metavar(kind: Any) -> str:
+  """The flag's value in --help (tyro's own would read {None}|FLOAT: None is the flag left out)."""
+  if kind is flags.Samples:
+    return "N"
+  if typing.get_origin(kind) is tuple:
+    return f"{_metavar(typing.get_args(kind)[0])} [...]"
+  return {bool: "{True,False}", int: "INT", float: "FLOAT"}.get(kind, "STR")
 
 
 TrainOverrides = dataclasses.make_dataclass(
     "TrainOverrides",
-    [(f.name, Annotated[Optional[_field_type(f)], tyro.conf.arg(help=FIELD_HELP[f.name])],
+    [(f.name, Annotated[Optional[_FLAG_TYPES.get(f.name, _field_type(f))],
+                        tyro.conf.arg(help=FIELD_HELP[f.name], metavar=_metavar(_FLAG_TYPES.get(f.name, _field_type(f))))],
       dataclasses.field(default=None)) for f in _OVERRIDABLE],
     frozen=True)
 TrainOverrides.__doc__ = "Explicit flags: they override the --config file and the preset; unset = their value."
@@ -42,7 +58,8 @@ TrainOverrides.__doc__ = "Explicit flags: they override the --config file and th
 
 @dataclasses.dataclass(frozen=True)
 class TrainArgs:
-  """Train FOCOPS on an MJX task, show progress, write metrics, curves and final parameters."""
+  """Train one policy with any of the five algorithms (FOCOPS, PPO, PPO-Lagrangian, TRPO-Lagrangian, CPO) on a
+  task: progress, metrics, curves, final parameters."""
 
   env: Optional[str] = None
   """Task name (see `envs_mjx.names()`); default hopper-speed, or the --config file's env."""
@@ -71,6 +88,27 @@ class TrainArgs:
   wandb_name: Optional[str] = None
   """W&B run name (default: W&B picks one)."""
   overrides: tyro.conf.OmitArgPrefixes[TrainOverrides] = dataclasses.field(default_factory=TrainOverrides)
+
+
+def help_defaults(argv: Sequence[str]) -> dict[str, Any]:
+  """tyro's `default` and `description` for `focops train --help`: each hyperparameter at the value this
+  command would run with when its flag is left out, under the --preset, --env, --algo and --config given
+  beside --help (the paper preset's for hopper-speed and FOCOPS without them), instead of None."""
+  given = {name: next(iter(flags.given_values(argv, [f"--{name}"])), None) for name in ("env", "preset", "config",
+                                                                                       "algo")}
+  try:
+    resolved = presets.resolve(env=given["env"], preset=given["preset"], config_file=given["config"],
+                               flags={"algo": given["algo"]})
+  except ValueError:  # a bad value beside --help: the plain defaults here; running the command names the error
+    resolved = presets.resolve()
+  config = resolved.config
+  source = f"the {resolved.preset} preset" + (f" and {resolved.config_file}" if resolved.config_file else "")
+  description = (f"{' '.join(TrainArgs.__doc__.split())}\n\nThe defaults shown are {source} for {config.env} "
+                 f"and {config.algo} ({config.num_envs} envs x {config.unroll_length} steps = {config.batch_size:,}"
+                 " samples per iteration): --preset, --env, --algo and --config given with --help change them (the "
+                 "paper preset is Table 3's column of each algorithm, with G.2.2's settings on the circle tasks).")
+  values = {f.name: getattr(config, f.name) for f in _OVERRIDABLE}
+  return {"default": TrainArgs(overrides=TrainOverrides(**values)), "description": description}
 
 
 def _fmt(x: float) -> str:
@@ -103,9 +141,12 @@ def train_identity(config: TrainConfig) -> dict[str, Any]:
 
 def train_plan(args: TrainArgs) -> TrainPlan:
   """Validate every flag, the run folder and (with --resume) the checkpoint, before anything compiles."""
+  config = config_from_args(args)  # first: a bad value is refused before the imports below load JAX
+  given = [name for name, value in dataclasses.asdict(args.overrides).items() if value is not None]
+  for line in presets.warnings_for(config, given):
+    flags.warn("focops train", line)
   from focops_jax import checkpoint, logging_sinks
 
-  config = config_from_args(args)
   check_count("--progress-every", args.progress_every, 1)
   check_count("--checkpoint-every", args.checkpoint_every, 0)
   logging_sinks.options_from(args).check()
@@ -129,7 +170,7 @@ def _last_100_mean(metrics: dict[str, Any], key: str) -> float:
 def train(plan: TrainPlan) -> int:
   import jax
 
-  from focops_jax import checkpoint, logging_sinks, metadata, outputs, plotting, provenance
+  from focops_jax import checkpoint, logging_sinks, metadata, outputs, plotting, provenance, runner
   from focops_jax.train import make_train, nonfinite_quantities
 
   args, config, run_dir = plan.args, plan.config, plan.run_dir

@@ -154,11 +154,8 @@ def test_a_bad_config_file_fails_with_the_field_named(command, case, text, messa
 def test_a_missing_config_file_and_an_unknown_preset_flag_are_bad_input(tmp_path, capsys):
   assert cli.main(["train", "--config", str(tmp_path / "nope.toml")]) == cli.EXIT_BAD_INPUT
   assert f"--config: cannot read {tmp_path / 'nope.toml'}" in capsys.readouterr().err
-  with pytest.raises(SystemExit) as exit_info:  # a choice the parser knows: argparse's own exit code 2
-    cli.main(["train", "--preset", "slow"])
-  assert exit_info.value.code == cli.EXIT_BAD_INPUT
-  captured = capsys.readouterr()
-  assert "--preset" in captured.err + captured.out
+  assert cli.main(["train", "--preset", "slow"]) == cli.EXIT_BAD_INPUT  # a choice the parser knows: one line
+  assert capsys.readouterr().err == "focops train: error: --preset: expected one of fast, paper, got 'slow'\n"
 
 
 def test_every_config_field_has_help_and_train_help_shows_it(capsys, monkeypatch):

@@ -253,11 +253,9 @@ def test_bad_input_fails_early_with_the_field_named(case, argv, message, tmp_pat
 
 
 def test_a_flag_of_the_wrong_type_is_named_by_the_parser(capsys):
-  with pytest.raises(SystemExit) as exit_info:
-    cli.main(["train", "--env", "probe-speed", "--num-envs", "abc"])
-  assert exit_info.value.code == 2
+  assert cli.main(["train", "--env", "probe-speed", "--num-envs", "abc"]) == cli.EXIT_BAD_INPUT
   captured = capsys.readouterr()
-  assert "--num-envs" in captured.err + captured.out and "abc" in captured.err + captured.out
+  assert captured.err == "focops train: error: --num-envs: expected an integer, got 'abc'\n" and not captured.out
 
 
 def test_a_sweep_resume_with_another_grid_lists_the_differences(tmp_path, capsys):
