@@ -1,4 +1,6 @@
-"""Grids of traced hyperparameters × seeds: parsing CLI lists, the Cartesian product, stacking for vmap."""
+"""Grids of traced hyperparameters × seeds: parsing CLI lists, the Cartesian product, stacking for vmap.
+
+JAX is imported where arrays are made, so that the sweep command parses and checks its lists without it."""
 
 from __future__ import annotations
 
@@ -7,9 +9,11 @@ import itertools
 import math
 from typing import Any, Callable, Mapping, Sequence
 
-import jax
-import jax.numpy as jnp
 import numpy as np
+
+from focops_jax.config import TRACED_FIELDS
+
+SWEEPABLE = tuple(name for name in TRACED_FIELDS if name != "seed")  # a grid's axes: the seeds are its own
 
 
 def parse_number_list(flag: str, text: str, *, positive: bool = False, nonnegative: bool = False,
@@ -68,6 +72,9 @@ def cartesian(axes: Mapping[str, Sequence[Any]], seeds: Sequence[int]) -> list[d
 
 def stack_hparams(base: Any, points: Sequence[Mapping[str, Any]]) -> Any:
   """One HParams pytree with a leading runs axis: `base` with each point's fields replaced."""
+  import jax
+  import jax.numpy as jnp
+
   per_run = [base.replace(**{k: jnp.asarray(v, dtype=getattr(base, k).dtype)
                               for k, v in p.items() if k in _field_names(base)}) for p in points]
   return jax.tree.map(lambda *xs: jnp.stack(xs), *per_run)
@@ -89,4 +96,7 @@ def chunks(seq: Sequence[Any], size: int) -> list[Sequence[Any]]:
 
 
 def run_keys(seeds: Sequence[int]) -> jax.Array:
+  import jax
+  import jax.numpy as jnp
+
   return jax.vmap(jax.random.key)(jnp.asarray(np.asarray(seeds, dtype=np.uint32)))

@@ -43,7 +43,7 @@ from focops_jax.train import make_train, nonfinite_quantities
 POLICIES_DIR = "policies"  # <out_dir>/policies/group_XXX.npz: the group's final policies, runs stacked
 
 # Traced fields a sweep may vary (everything in HParams); `seed` comes from the seeds list.
-SWEEPABLE = tuple(name for name in TRACED_FIELDS if name != "seed")
+SWEEPABLE = grid.SWEEPABLE
 
 
 @dataclasses.dataclass

@@ -81,7 +81,7 @@ class SweepArgs:
 def sweep_plan(args: SweepArgs) -> tuple[TrainConfig, dict[str, tuple[float, ...]], tuple[int, ...]]:
   """Validate every flag (messages name the flag) and build the config, the axes and the seeds."""
   from focops_jax import grid
-  from focops_jax.sweep import SWEEPABLE
+  from focops_jax.grid import SWEEPABLE
 
   axes: dict[str, tuple[float, ...]] = {}
   checks = {"lam": dict(positive=True), "nu_max": dict(nonnegative=True, allow_inf=True),
@@ -148,10 +148,10 @@ class SweepPlan:
 
 def validate_sweep(args: SweepArgs) -> SweepPlan:
   """The flags (`sweep_plan`), the output folder and (with --resume) the checkpoint, before any compile."""
-  from focops_jax.sweep import sweep_identity
+  config, axes, seeds = sweep_plan(args)  # first: a bad flag is refused before the imports below load JAX
   from focops_jax import checkpoint, logging_sinks
+  from focops_jax.sweep import sweep_identity
 
-  config, axes, seeds = sweep_plan(args)
   logging_sinks.options_from(args).check()
   if args.num_devices is not None:
     from focops_jax.sweep import runs_devices

@@ -144,7 +144,8 @@ def test_no_warp_notice_or_brax_warning_when_a_task_is_built():
 
 
 @pytest.mark.parametrize("argv", [["train", "--lam", "-1"], ["train", "--lam", "abc"],
-                                  ["train", "--env", "probe-speed", "--total-samples", "0"]])
+                                  ["train", "--env", "probe-speed", "--total-samples", "0"],
+                                  ["sweep", "--lam", "0,-1"], ["sweep", "--nu-max", "abc"]])
 def test_argument_errors_come_back_before_jax_is_imported(argv):
   done = _python(f"import sys\nfrom focops_jax import cli\ncode = cli.main({argv!r})\n"
                  "print(code, sorted(m for m in ('jax', 'mujoco', 'brax') if m in sys.modules))")
