@@ -19,7 +19,7 @@ TINY = ["--num-envs", "2", "--unroll-length", "16", "--minibatch-size", "16"]
 def probe_sweep(tmp_path_factory):
   """4 runs (lam 0.5, 2 x seeds 0, 1) in 2 groups of 2, so run 3 lives in the second group's file."""
   out = tmp_path_factory.mktemp("sweep") / "grid"
-  code = cli.main(["sweep", "--env", "probe-speed", "--lam", "0.5,2", "--seeds", "2", "--samples", "64",
+  code = cli.main(["sweep", "--env", "probe-speed", "--lam", "0.5,2", "--seeds", "2", "--total-samples", "64",
                    *TINY, "--runs-per-group", "2", "--progress-every", "2", "--out", str(out)])
   assert code == 0 and (out / "policies" / "group_001.npz").exists()
   return out
