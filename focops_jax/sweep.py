@@ -34,7 +34,7 @@ import jax
 import numpy as np
 
 from focops_jax import checkpoint, grid, interrupt, metadata, outputs, runner, saved_policy
-from focops_jax.config import TRACED_FIELDS, TrainConfig, cost_statistic, gate_bound
+from focops_jax.config import TrainConfig, cost_statistic, gate_bound
 from focops_jax.saved_policy import load_run_policy  # noqa: F401  (also imported from here)
 from focops_jax.stats import last_episodes_mean  # noqa: F401  (also imported from here)
 from focops_jax.sweep_files import hparam_rows, plot_sweep, write_summary, write_tidy_csv
