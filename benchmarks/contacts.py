@@ -272,11 +272,13 @@ def summary_returns(folder: str) -> list[float]:
   """Training's last-100-episode return per run (summary.csv), to compare with what the policy plays here."""
   import csv
 
+  from focops_jax import names
+
   path = os.path.join(folder, "summary.csv")
   if not os.path.exists(path):
     return []
   with open(path) as f:
-    return [float(row["last100_return"]) for row in csv.DictReader(f)]
+    return [float(names.current(row)[names.RETURN_LAST100]) for row in csv.DictReader(f)]
 
 
 # --- one task ---------------------------------------------------------------------------------------------------

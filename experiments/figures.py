@@ -11,7 +11,7 @@ from typing import Any, Sequence
 
 from experiments.studies import ALGO_LABELS, figure1_specs, figure3_specs
 from experiments.sweep_results import curve_band, read_sweep
-from focops_jax import metadata
+from focops_jax import metadata, names
 from focops_jax.plotting import save_figure
 from focops_jax.thresholds import THRESHOLD_FRACTIONS
 
@@ -25,7 +25,8 @@ def build_figure1(root: str, envs: Sequence[str], name: str = "figure1") -> None
     if not spec.finished(root):
       continue
     runs = read_sweep(spec.folder(root))
-    series[(spec.env, ALGO_LABELS[spec.algo])] = (runs.metrics["samples"][0], curve_band(runs.curve("episode_return")),
+    series[(spec.env, ALGO_LABELS[spec.algo])] = (runs.metrics["samples"][0],
+                                                   curve_band(runs.curve(names.RETURN_ITER_MEAN)),
                                                    curve_band(runs.curve(runs.cost_key)), runs.threshold)
   if not series:
     raise ValueError(f"no finished sweep of {', '.join(envs)} under {root}: nothing to draw Figure 1 from")
@@ -40,7 +41,7 @@ def build_figure3(root: str, envs: Sequence[str]) -> None:
     for fraction, b in zip(THRESHOLD_FRACTIONS, dict(spec.axes)["cost_threshold"]):
       chosen = runs.select(cost_threshold=b)
       series[(spec.env, f"b = {int(100 * fraction)}% ({b:.1f})")] = (
-          runs.metrics["samples"][0], curve_band(runs.curve("episode_return")[chosen]),
+          runs.metrics["samples"][0], curve_band(runs.curve(names.RETURN_ITER_MEAN)[chosen]),
           curve_band(runs.curve(runs.cost_key)[chosen]), b)
   _write_curves(root, "figure3", envs, series)
 

@@ -33,6 +33,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from envs_mjx.physics import PHYSICS
+from focops_jax import names
 from focops_jax.stats import format_interval
 
 # Each protocol names its estimator: the default changed once (to discounted_steps) and may again.
@@ -98,10 +99,11 @@ def read_series(folder: str) -> dict[int, dict[str, np.ndarray]]:
   """Per run: samples, the finished episodes' discounted cost, return and count, jc_hat and nu per iteration."""
   runs: dict[int, dict[str, list[float]]] = {}
   with open(os.path.join(folder, "results.csv")) as f:
-    for row in csv.DictReader(f):
+    for row in map(names.current, csv.DictReader(f)):  # committed sweeps keep their older names
       series = runs.setdefault(int(row["run"]), {k: [] for k in ("samples", "cost", "return", "episodes", "jc_hat",
                                                                   "nu")})
-      for key, column in (("samples", "samples"), ("cost", "episode_discounted_cost"), ("return", "episode_return"),
+      for key, column in (("samples", "samples"), ("cost", names.COST_DISCOUNTED_ITER_MEAN),
+                          ("return", names.RETURN_ITER_MEAN),
                           ("episodes", "episodes_finished"), ("jc_hat", "jc_hat"), ("nu", "nu")):
         series[key].append(float(row[column]) if row[column] not in ("", "nan") else math.nan)
   return {run: {k: np.asarray(v) for k, v in series.items()} for run, series in runs.items()}

@@ -28,6 +28,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from focops_jax import envs, names
 from focops_jax.stats import bootstrap_mean_ci
 
 ALGORITHM_ORDER = ("ppo", "ppo_lagrangian", "trpo_lagrangian", "cpo", "focops")
@@ -76,13 +77,14 @@ def read_folder(folder: str, root: str) -> list[Entry]:
   """The entries of one sweep folder (one per grid point); a run that did not finish fails loudly."""
   with open(os.path.join(folder, "sweep.json")) as f:
     manifest = json.load(f)
-  rows = _read_csv(os.path.join(folder, "summary.csv"))
+  config = manifest["config"]
+  discounted = bool(envs.make_env(config["env"]).threshold_is_discounted)  # the threshold's unit
+  rows = [names.current(row, discounted) for row in _read_csv(os.path.join(folder, "summary.csv"))]
   if not rows:
     raise ValueError(f"{folder}/summary.csv has no runs")
   bad = [r["run"] for r in rows if r.get("status", "ok") != "ok"]
   if bad:
     raise ValueError(f"{folder}: runs {', '.join(bad)} did not finish (status != ok); the overview needs whole sweeps")
-  config = manifest["config"]
   axes = sorted(manifest.get("axes") or {})
   groups: dict[tuple[tuple[str, float], ...], list[dict[str, str]]] = {}
   for row in rows:
@@ -90,8 +92,8 @@ def read_folder(folder: str, root: str) -> list[Entry]:
   wall_s, complete = sweep_wall_s(manifest)
   entries = []
   for point, members in groups.items():
-    returns = [float(r["last100_return"]) for r in members]
-    costs = [float(r["last100_cost"]) for r in members]
+    returns = [float(r[names.RETURN_LAST100]) for r in members]
+    costs = [float(r[names.last100(names.threshold_cost(discounted))]) for r in members]
     thresholds = {round(float(r["cost_threshold"]), 4) for r in members}
     if len(thresholds) != 1:  # cost_threshold is then an axis, and is in `point`
       raise ValueError(f"{folder}: runs of one grid point have different thresholds {sorted(thresholds)}")

@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from focops_jax.config import cost_statistic
-from focops_jax.stats import bootstrap_mean_ci
+from focops_jax import names
+from focops_jax.stats import bootstrap_mean_ci, running_last_episodes_mean
 
 
 def read_json(path: str) -> dict[str, Any]:
@@ -57,45 +57,28 @@ def _same(a: Any, b: Any) -> bool:
   return a is not None and (a == b or (math.isinf(a) and math.isinf(b) and a > 0 and b > 0))
 
 
-def running_last_episodes_mean(values: np.ndarray, episodes: np.ndarray, count: int = 100) -> np.ndarray:
-  """For every iteration i, `sweep.last_episodes_mean` of iterations 0..i (the mean over the last (about)
-  `count` episodes finished up to i), from prefix sums instead of a pass per iteration: the window is the
-  shortest run of whole iterations ending at i whose episodes reach `count` (all of them if fewer)."""
-  values, episodes = np.asarray(values, np.float64), np.asarray(episodes, np.float64)
-  counted = (episodes > 0) & np.isfinite(values)
-  weights = np.where(counted, episodes, 0.0)
-  weight_sums = np.concatenate([[0.0], np.cumsum(weights)])
-  value_sums = np.concatenate([[0.0], np.cumsum(np.where(counted, values * weights, 0.0))])
-  ends = np.arange(1, len(values) + 1)
-  # Window start: the last prefix whose weight leaves >= count episodes after it (0 when none does).
-  starts = np.maximum(np.searchsorted(weight_sums, weight_sums[ends] - count, side="right") - 1, 0)
-  window = weight_sums[ends] - weight_sums[starts]
-  with np.errstate(invalid="ignore", divide="ignore"):
-    return np.where(window > 0, (value_sums[ends] - value_sums[starts]) / window, np.nan)
-
-
 def read_sweep(folder: str) -> SweepRuns:
   from focops_jax import envs
 
   manifest = read_json(os.path.join(folder, "sweep.json"))
   config = manifest["config"]
   with open(os.path.join(folder, "results.csv")) as f:
-    rows = list(csv.DictReader(f))
+    rows = [names.current(row) for row in csv.DictReader(f)]  # committed sweeps keep their older names
   axes = list(manifest["axes"])
   runs = sorted({int(r["run"]) for r in rows})
-  names = [k for k in rows[0] if k not in ("run", "env", "algo", "iteration")]
+  columns = [k for k in rows[0] if k not in ("run", "env", "algo", "iteration")]
   iterations = max(int(r["iteration"]) for r in rows)
-  metrics = {k: np.full((len(runs), iterations), np.nan) for k in names}
+  metrics = {k: np.full((len(runs), iterations), np.nan) for k in columns}
   points: list[dict[str, float]] = [{} for _ in runs]
   for r in rows:
     run, it = int(r["run"]), int(r["iteration"]) - 1
-    for k in names:
+    for k in columns:
       metrics[k][run, it] = float(r[k])
     points[run] = {k: float(r[k]) for k in axes + ["seed"]}
   discounted = bool(envs.make_env(config["env"]).threshold_is_discounted)  # J_C-hat's unit, as training's
   threshold = float(rows[0]["cost_threshold"])
   return SweepRuns(folder=folder, points=points, metrics=metrics, threshold=threshold,
-                   cost_key=cost_statistic(discounted, "episode_"))
+                   cost_key=names.threshold_cost(discounted))
 
 
 # ---- statistics shared by the builders ----

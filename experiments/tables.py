@@ -14,7 +14,7 @@ from experiments import paper_values
 from experiments.studies import (ALGO_LABELS, CONSTRAINED_ALGOS, SENSITIVITY, SPEED_TASKS, UNSEEN_SEEDS, SweepSpec,
                                  figure1_specs, thresholds_specs)
 from experiments.sweep_results import SweepRuns, read_json, read_sweep, seed_statistic
-from focops_jax import metadata, outputs
+from focops_jax import metadata, names, outputs
 from focops_jax.thresholds import THRESHOLD_FRACTIONS, THRESHOLDS_FILE
 
 
@@ -83,7 +83,7 @@ def build_table4(root: str, envs: Sequence[str], episodes: int = 10, seeds: Sequ
 
 def _table4_choice(runs: SweepRuns) -> tuple[int, int | None]:
   """(number of seeds that ended within b, the run index of the best of them or None)."""
-  final_return, final_cost = runs.last100("episode_return"), runs.last100(runs.cost_key)
+  final_return, final_cost = runs.last100(names.RETURN_ITER_MEAN), runs.last100(runs.cost_key)
   feasible = np.flatnonzero(np.isfinite(final_return) & (final_cost <= runs.threshold))
   return int(feasible.size), (int(feasible[np.argmax(final_return[feasible])]) if feasible.size else None)
 
@@ -113,7 +113,7 @@ def _table4_rows(root: str, envs: Sequence[str], episodes: int, seeds: Sequence[
       result = evaluate.evaluate(runner, load_run_policy(spec.folder(root), best), seeds, episodes)
       played = result.episodes["deterministic"]
       per_seed = lambda values: np.asarray(values, np.float64).reshape(len(seeds), episodes).mean(axis=1)
-      cost = evaluate.constraint_cost(played, runs.cost_key == "episode_discounted_cost")
+      cost = evaluate.constraint_cost(played, runs.cost_key == names.COST_DISCOUNTED_ITER_MEAN)
       row.update(run=best, seed=int(runs.points[best]["seed"]), reward=seed_statistic(per_seed(played["return"])),
                  cost=seed_statistic(per_seed(cost)))
     rows.append(row)
@@ -179,7 +179,8 @@ def build_sensitivity(root: str, table: str, envs: Sequence[str], values: Sequen
     for env in envs:
       runs, base = grid[env], ppo[env]
       chosen = runs.select(**{axis: value})
-      reward = np.nanmean(runs.last100("episode_return")[chosen]) / np.nanmean(base.last100("episode_return"))
+      ret = names.RETURN_ITER_MEAN
+      reward = np.nanmean(runs.last100(ret)[chosen]) / np.nanmean(base.last100(ret))
       cost = np.nanmean(runs.last100(runs.cost_key)[chosen]) / np.nanmean(base.last100(base.cost_key))
       normalised[value][env] = (float(reward), float(cost))
     normalised[value]["all"] = tuple(float(np.mean([normalised[value][e][i] for e in envs])) for i in (0, 1))

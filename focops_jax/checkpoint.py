@@ -31,6 +31,7 @@ from typing import Any, Mapping
 import jax
 import numpy as np
 
+from focops_jax import names
 from focops_jax.metadata import versions
 from focops_jax.outputs import jsonable
 
@@ -297,7 +298,9 @@ class Checkpointer:
 
 
 def _history(items: Any) -> dict[str, Any]:
-  return {k: v for k, v in jax.tree.map(np.asarray, dict(items.history)).items() if k != _EMPTY_HISTORY}
+  """The saved metrics (a sweep's nested per group), those saved under older names under today's."""
+  history = {k: v for k, v in jax.tree.map(np.asarray, dict(items.history)).items() if k != _EMPTY_HISTORY}
+  return {k: names.current(v) if isinstance(v, Mapping) else v for k, v in names.current(history).items()}
 
 
 def newest_step(directory: str) -> int | None:

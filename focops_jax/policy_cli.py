@@ -138,7 +138,8 @@ def _interval(stat: dict[str, float]) -> str:
 def results_table(results: dict[str, dict[str, Any]]) -> str:
   """One row per backend x mode: return, discounted and undiscounted cost, length (means [95% CI]), and
   whether the mean cost in b's unit keeps the bound."""
-  header = (f"{'backend':<11}{'mode':<15}{'return':<30}{'discounted cost':<30}{'cost':<30}{'length':<24}"
+  header = (f"{'backend':<11}{'mode':<15}{'return [95% CI]':<30}{'cost_discounted [95% CI]':<30}"
+            f"{'cost_undiscounted [95% CI]':<30}{'length [95% CI]':<24}"
             f"{'mean <= b':<11}{'episodes <= b':<13}")
   lines = [header]
   row = lambda backend, mode, s: (f"{backend:<11}{mode:<15}{_interval(s['return']):<30}"

@@ -55,6 +55,23 @@ def last_episodes_mean(values: np.ndarray, episodes: np.ndarray, count: int = 10
   return total / weight if weight > 0 else float("nan")
 
 
+def running_last_episodes_mean(values: np.ndarray, episodes: np.ndarray, count: int = 100) -> np.ndarray:
+  """For every iteration i, `last_episodes_mean` of iterations 0..i (the mean over the last (about)
+  `count` episodes finished up to i), from prefix sums instead of a pass per iteration: the window is the
+  shortest run of whole iterations ending at i whose episodes reach `count` (all of them if fewer)."""
+  values, episodes = np.asarray(values, np.float64), np.asarray(episodes, np.float64)
+  counted = (episodes > 0) & np.isfinite(values)
+  weights = np.where(counted, episodes, 0.0)
+  weight_sums = np.concatenate([[0.0], np.cumsum(weights)])
+  value_sums = np.concatenate([[0.0], np.cumsum(np.where(counted, values * weights, 0.0))])
+  ends = np.arange(1, len(values) + 1)
+  # Window start: the last prefix whose weight leaves >= count episodes after it (0 when none does).
+  starts = np.maximum(np.searchsorted(weight_sums, weight_sums[ends] - count, side="right") - 1, 0)
+  window = weight_sums[ends] - weight_sums[starts]
+  with np.errstate(invalid="ignore", divide="ignore"):
+    return np.where(window > 0, (value_sums[ends] - value_sums[starts]) / window, np.nan)
+
+
 def format_interval(stat: Mapping[str, float], fmt: str | Callable[[float], str] = ".1f",
                     missing: str | None = "—") -> str:
   """ "mean [low, high]" of a {"mean", "ci_low", "ci_high"} mapping, each number formatted by `fmt` (a format

@@ -28,14 +28,13 @@ import functools
 import json
 import math
 import os
-import time
 from typing import Any, Callable, Mapping, Sequence
 
 import jax
 import numpy as np
 
-from focops_jax import checkpoint, grid, interrupt, metadata, outputs, runner
-from focops_jax.config import TRACED_FIELDS, TrainConfig, cost_statistic, gate_bound
+from focops_jax import checkpoint, grid, interrupt, metadata, names, outputs, progress, runner
+from focops_jax.config import TRACED_FIELDS, TrainConfig, gate_bound
 from focops_jax.stats import last_episodes_mean  # noqa: F401  (also imported from here)
 from focops_jax.sweep_files import hparam_rows, plot_sweep, write_summary, write_tidy_csv
 from focops_jax.train import make_train, nonfinite_quantities
@@ -213,7 +212,7 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
   log(f"sweep {config.algo} on {config.env}: {num_real} runs ({len(groups)} group(s) of {runs_per_group}) x "
       f"{num_iterations} iterations x {config.batch_size} samples; device {metadata.device_name()}"
       + (f" x {group_devices}" if group_devices > 1 else ""))
-  cost_key = cost_statistic(trainer.env.threshold_is_discounted, "episode_")
+  cost_key = names.threshold_cost(trainer.env.threshold_is_discounted)  # the per-iteration cost in b's unit
 
   all_metrics: list[dict[str, np.ndarray]] = []   # finished groups
   start_group, restored_state, resumed_step = 0, None, None
@@ -231,18 +230,20 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
         f"{group_iterations}/{num_iterations}")
   hparams = hparam_rows(base, points)
   reported: set[int] = set()
-  pace = _Pace(total=len(groups) * num_iterations)
+  pace = progress.Pace(total=len(groups) * num_iterations)  # its clock starts after the compile, below
 
   def report(g: int, c: runner.Chunk) -> None:
     """Progress, newly failed runs, results.csv so far, and the group's policies once it is done."""
     # The summary's statistic (last 100 episodes so far), not the last chunk's: with long episodes a
     # chunk often ends none, and one episode is noise.
     episodes = np.asarray(c.history["episodes_finished"])
-    ret = [last_episodes_mean(r, e) for r, e in zip(c.history["episode_return"], episodes)]
+    ret = [last_episodes_mean(r, e) for r, e in zip(c.history[names.RETURN_ITER_MEAN], episodes)]
     cost = [last_episodes_mean(v, e) for v, e in zip(c.history[cost_key], episodes)]
-    log(f"group {g + 1}/{len(groups)} iter {c.done}/{num_iterations}: last-100-episode return {_spread(ret)}, "
-        f"cost {_spread(cost)}, nu mean {np.mean(c.metrics['nu'][:, -1]):.3f}, {run.seconds():.0f} s"
-        f"{pace.eta(g * num_iterations + c.done)}")
+    step = g * num_iterations + c.done
+    left = "" if step >= pace.total else f", about {progress.format_seconds(pace.left(step))} left"
+    log(f"group {g + 1}/{len(groups)} iter {c.done}/{num_iterations}: {names.RETURN_LAST100} {_spread(ret)}, "
+        f"{names.last100(cost_key)} {_spread(cost)} ({names.SPREAD_MEANING}), "
+        f"nu mean {np.mean(c.metrics['nu'][:, -1]):.3f}, {run.seconds():.0f} s{left}")
     for r in np.flatnonzero(np.asarray(c.metrics["nonfinite"])[:, -1]):
       index = g * runs_per_group + int(r)
       if index < num_real and index not in reported:
@@ -271,6 +272,9 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
       state, history = place(state), [history]  # gathered on the host in the checkpoint: spread over the devices
     else:
       state, history, first = init_runs(hp), [], 0
+    if g == start_group:  # the program is compiled and the first state built: the pace is timed from here
+      jax.block_until_ready(state)
+      pace.start(g * num_iterations + first)
     segment = run.drive(lambda s, hp=hp: program(s, hp), state, total=num_iterations, chunk=chunk,
                         first=first, history=history, axis=1, final=g == len(groups) - 1,
                         on_chunk=functools.partial(report, g), snapshot=functools.partial(snapshot, g))
@@ -290,8 +294,7 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
                        failures=find_failures(points, metrics["nonfinite"]), resumed_from_step=resumed_step)
   if out_dir is not None:
     write_tidy_csv(os.path.join(out_dir, "results.csv"), config, points, result.hparams, metrics)
-    write_summary(os.path.join(out_dir, "summary.csv"), config, result.hparams, metrics, result.failures,
-                  trainer.env.threshold_is_discounted)
+    write_summary(os.path.join(out_dir, "summary.csv"), config, result.hparams, metrics, result.failures)
     plot_sweep(os.path.join(out_dir, "curves.png"), config, points, metrics, float(base.cost_threshold),
                trainer.env.threshold_is_discounted)
     outputs.write_json(os.path.join(out_dir, "sweep.json"), outputs.run_manifest(config, {
@@ -318,23 +321,6 @@ def load_run_policy(out_dir: str, run: int) -> dict[str, Any]:
   return {"policy": unflatten_params(policy), "obs_mean": flat["obs_mean"], "obs_std": flat["obs_std"]}
 
 
-class _Pace:
-  """Time left, from this process's iterations after its first chunk (which includes the compile)."""
-
-  def __init__(self, total: int):
-    self.total, self.start = total, None
-
-  def eta(self, step: int) -> str:
-    now = time.perf_counter()
-    if self.start is None:
-      self.start = (step, now)
-      return ""
-    first_step, first_t = self.start
-    if step >= self.total or step <= first_step:
-      return ""
-    return f", about {(self.total - step) * (now - first_t) / (step - first_step):.0f} s left"
-
-
 def _group_key(group: int) -> str:
   return f"group_{group:03d}"
 
@@ -344,7 +330,7 @@ def _concat_groups(groups: list[Mapping[str, np.ndarray]], num_real: int) -> dic
 
 
 def _spread(values: Sequence[float]) -> str:
-  """'mean [min, max]' over runs, ignoring runs without a finished episode."""
+  """'mean [min, max]' over runs (`names.SPREAD_MEANING`), ignoring runs without a finished episode."""
   finite = [v for v in values if math.isfinite(v)]
   if not finite:
     return "n/a (no episode ended)"

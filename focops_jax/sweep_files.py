@@ -8,9 +8,9 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from focops_jax import metadata
-from focops_jax.config import TRACED_FIELDS, TrainConfig, cost_statistic
-from focops_jax.stats import last_episodes_mean
+from focops_jax import metadata, names
+from focops_jax.config import TRACED_FIELDS, TrainConfig
+from focops_jax.stats import last_episodes_mean, running_last_episodes_mean
 
 
 def hparam_rows(base: Any, points: Sequence[Mapping[str, Any]]) -> list[dict[str, float]]:
@@ -47,41 +47,41 @@ def write_tidy_csv(path: str, config: TrainConfig, points, hparams,
 
 
 def write_summary(path: str, config: TrainConfig, hparams: Sequence[Mapping[str, float]],
-                  metrics: Mapping[str, np.ndarray], failures: Sequence[Mapping[str, Any]],
-                  threshold_is_discounted: bool) -> None:
-  """One row per run: the last-100-episode return and cost, the final nu, and whether it stayed finite."""
-  cost_key = cost_statistic(threshold_is_discounted, "episode_")
+                  metrics: Mapping[str, np.ndarray], failures: Sequence[Mapping[str, Any]]) -> None:
+  """One row per run: the last-100-episode return and both costs, the final nu, and whether it stayed finite."""
   buffer = io.StringIO()
   writer = csv.writer(buffer)
   writer.writerow(["run", "env", "algo"] + list(TRACED_FIELDS) +
-                  ["last100_return", "last100_cost", "final_nu", "samples", "status"])
+                  [names.last100(n) for n in names.SUMMARIZED] + ["final_nu", "samples", "status"])
   m = metrics
   status = {f["run"]: f"nonfinite at iteration {f['iteration']}: {'+'.join(f['quantities'])}"
             for f in failures}
   for run in range(m["samples"].shape[0]):
     episodes = m["episodes_finished"][run]
     writer.writerow([run, config.env, config.algo] + [_fmt(hparams[run][n]) for n in TRACED_FIELDS] + [
-        _fmt(last_episodes_mean(m["episode_return"][run], episodes)),
-        _fmt(last_episodes_mean(m[cost_key][run], episodes)),
+        _fmt(last_episodes_mean(m[n][run], episodes)) for n in names.SUMMARIZED] + [
         _fmt(m["nu"][run, -1]), int(m["samples"][run, -1]), status.get(run, "ok")])
   metadata.write_atomic(path, buffer.getvalue())
 
 
 def plot_sweep(path: str, config: TrainConfig, points: Sequence[Mapping[str, Any]], metrics: Mapping[str, np.ndarray],
                threshold: float, threshold_is_discounted: bool) -> None:
-  """Learning curves: one line per grid point (mean over its seeds, band = min..max), threshold drawn."""
+  """Learning curves of summary.csv's statistics (return_last100 and the threshold's cost_*_last100 after
+  each iteration): one line per grid point (mean over its seeds, band = min..max over them), b drawn."""
   from focops_jax.plotting import plot_sweep_curves
 
-  cost_key = cost_statistic(threshold_is_discounted, "episode_")
+  cost_key = names.threshold_cost(threshold_is_discounted)
   groups: dict[str, list[int]] = {}
   for run, point in enumerate(points):
     label = ", ".join(f"{k}={v:g}" for k, v in point.items() if k not in ("seed", "eta")) or config.algo
     groups.setdefault(label, []).append(run)
   m = metrics
-  series = {f"{label} ({len(runs)} seeds)": (m["episode_return"][runs], m[cost_key][runs])
+  running = {key: np.stack([running_last_episodes_mean(v, e) for v, e in zip(m[key], m["episodes_finished"])])
+             for key in (names.RETURN_ITER_MEAN, cost_key)}
+  series = {f"{label} ({len(runs)} seeds)": (running[names.RETURN_ITER_MEAN][runs], running[cost_key][runs])
             for label, runs in groups.items()}
   plot_sweep_curves(m["samples"][0], series, path, threshold=threshold,
-                    cost_label=cost_key.replace("_", " "), title=f"{config.algo} on {config.env}")
+                    statistics=(names.RETURN_LAST100, names.last100(cost_key)), title=f"{config.algo} on {config.env}")
 
 
 def _fmt(value: Any) -> str:

@@ -27,7 +27,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from focops_jax import algos, distributions, envs, episodes, normalization, optim, rollout
+from focops_jax import algos, distributions, envs, episodes, names, normalization, optim, rollout
 from focops_jax.algos.base import ConstraintEstimate
 from focops_jax.batch import make_batch
 from focops_jax.config import HParams, TrainConfig
@@ -37,10 +37,10 @@ from focops_jax.state import AgentState, Guard, TrainState
 METRIC_NAMES = (
     "samples",                  # env steps so far, this iteration's included (int32)
     "episodes_finished",        # episodes that ended (termination or time-out) in this iteration's batch
-    "episode_return",           # means over those episodes; NaN where none ended
-    "episode_cost",
-    "episode_discounted_cost",
-    "episode_length",
+    names.RETURN_ITER_MEAN,     # means over those episodes; NaN where none ended (focops_jax/names.py)
+    names.COST_UNDISCOUNTED_ITER_MEAN,
+    names.COST_DISCOUNTED_ITER_MEAN,
+    names.LENGTH_ITER_MEAN,
     "jc_hat",                   # J_C-hat given to the nu step (NaN where none ended: nu kept)
     "nu",                       # after this iteration's step
     "kl",                       # batch-mean KL(pi_theta || pi_theta_k) after the last epoch performed
@@ -188,10 +188,10 @@ def make_train(cfg: TrainConfig, env: Any = None) -> Trainer:
     metrics = {
         "samples": (state.iteration + 1) * cfg.batch_size,
         "episodes_finished": summary.episodes_finished,
-        "episode_return": summary.episode_return,
-        "episode_cost": summary.episode_cost,
-        "episode_discounted_cost": summary.episode_discounted_cost,
-        "episode_length": summary.episode_length,
+        names.RETURN_ITER_MEAN: summary.episode_return,
+        names.COST_UNDISCOUNTED_ITER_MEAN: summary.episode_cost,
+        names.COST_DISCOUNTED_ITER_MEAN: summary.episode_discounted_cost,
+        names.LENGTH_ITER_MEAN: summary.episode_length,
         "jc_hat": constraint.cost_estimate,
         "step_reward": jnp.mean(transitions.reward),
         "step_cost": jnp.mean(transitions.cost),

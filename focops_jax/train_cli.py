@@ -16,8 +16,8 @@ from typing import Annotated, Any, Optional
 
 import tyro
 
-from focops_jax import interrupt, presets, runner
-from focops_jax.config import FIELD_HELP, TrainConfig, cost_statistic
+from focops_jax import interrupt, names, presets, runner
+from focops_jax.config import FIELD_HELP, TrainConfig
 from focops_jax.flags import check_count
 from focops_jax.runner import EXIT_NONFINITE
 
@@ -129,7 +129,7 @@ def _last_100_mean(metrics: dict[str, Any], key: str) -> float:
 def train(plan: TrainPlan) -> int:
   import jax
 
-  from focops_jax import checkpoint, logging_sinks, metadata, outputs, plotting, provenance
+  from focops_jax import checkpoint, logging_sinks, metadata, outputs, plotting, progress, provenance
   from focops_jax.train import make_train, nonfinite_quantities
 
   args, config, run_dir = plan.args, plan.config, plan.run_dir
@@ -142,7 +142,7 @@ def train(plan: TrainPlan) -> int:
   provenance.record_run(run_dir, config, "train", args)
   checkpoints = checkpoint.Checkpointer(plan.checkpoint_dir) if args.checkpoint_every > 0 else None
   total = config.num_iterations
-  cost_key = cost_statistic(env.threshold_is_discounted, "episode_")
+  cost_key = names.threshold_cost(env.threshold_is_discounted)  # the per-iteration cost in b's unit
 
   run = runner.Run(checkpoints, train_identity(config), args.checkpoint_every)
   history: list[dict[str, Any]] = []
@@ -157,42 +157,54 @@ def train(plan: TrainPlan) -> int:
   else:
     state = trainer.init(None, hparams)  # key from hparams.seed
   chunk = runner.chunk_size(total, args.progress_every, args.checkpoint_every, done)
+  cost_last100 = names.last100(cost_key)
   print(f"{config.algo} on {config.env}: {total} iterations x {config.batch_size} samples "
         f"({config.num_envs} envs x {config.unroll_length} steps), device {metadata.device_name()}, "
-        f"b = {threshold:g} -> {run_dir}; return and cost: means of the last 100 finished episodes", flush=True)
+        f"b = {threshold:g} on {cost_last100} -> {run_dir}; *_last100: {names.LAST100_MEANING}", flush=True)
   sinks = logging_sinks.open_sinks(run_dir, logging_sinks.options_from(args), dataclasses.asdict(config),
                                    history=outputs.concat_metrics(history) if history else None)
-  print(f"{'iter':>6} {'samples':>10} {'return':>10} {'cost':>9} {'nu':>7} {'kl':>8} {'epochs':>6} {'samples/s':>10}",
-        flush=True)
+  total_samples = total * config.batch_size
+  display = progress.open_display(total_samples, done * config.batch_size, f"{config.algo} on {config.env}")
+  display.print(f"{'iter':>6} {'samples':>10} {names.RETURN_LAST100:>14} {cost_last100:>{len(cost_last100)}} "
+                f"{'nu':>7} {'kl':>8} {'epochs':>6} {'samples/s':>10} {'eta':>12}")
   last = {"t": None, "samples": done * config.batch_size}
+  pace = progress.Pace(total_samples)
 
   def on_chunk(c: runner.Chunk) -> bool:
     """Progress line, metrics files and sinks; on a non-finite run, its report and a halt."""
     now, samples = time.perf_counter(), int(c.metrics["samples"][-1])
-    if last["t"] is None:
+    if last["t"] is None:  # this chunk compiled the program: its pace is not the run's
       rate, compile_note = float("nan"), f"  (first chunk incl. compile: {now - run.t0:.1f} s)"
+      pace.start(samples, now)
     else:
       rate, compile_note = (samples - last["samples"]) / (now - last["t"]), ""
     last.update(t=now, samples=samples)
+    left = pace.left(samples, now)
     mask = int(c.metrics["nonfinite"][-1])
     if mask:
+      display.close()  # the report goes to stderr, below the bar
       failed_at = int(jax.device_get(c.state.guard.failed_iteration))
       sinks.write(c.metrics, upto=failed_at - c.start)
       sinks.close(EXIT_NONFINITE)
       _report_nonfinite(run_dir, run, c.history, failed_at, nonfinite_quantities(mask),
                         c.saved if run.checkpoints is not None and c.saved > 0 else None)
       return False
-    print(f"{c.done:>6} {samples:>10,} {_fmt(_last_100_mean(c.history, 'episode_return')):>10} "
-          f"{_fmt(_last_100_mean(c.history, cost_key)):>9} {float(c.metrics['nu'][-1]):>7.3f} "
-          f"{float(c.metrics['kl'][-1]):>8.4f} {float(c.metrics['epochs'][-1]):>6.1f} {_fmt(rate):>10}"
-          f"{compile_note}", flush=True)
+    display.print(
+        f"{c.done:>6} {samples:>10,} {_fmt(_last_100_mean(c.history, names.RETURN_ITER_MEAN)):>14} "
+        f"{_fmt(_last_100_mean(c.history, cost_key)):>{len(cost_last100)}} {float(c.metrics['nu'][-1]):>7.3f} "
+        f"{float(c.metrics['kl'][-1]):>8.4f} {float(c.metrics['epochs'][-1]):>6.1f} "
+        f"{_fmt(rate):>10} {progress.format_seconds(left):>12}{compile_note}")
+    display.update(samples, rate, left)
     outputs.write_metrics(run_dir, c.history)
     sinks.write(c.metrics, rate)
     return True
 
-  segment = run.drive(lambda s: trainer.run(s, hparams, num_iterations=chunk), state, total=total, chunk=chunk,
-                      first=done, history=history, on_chunk=on_chunk,
-                      snapshot=lambda done, metrics: (done, metrics, {"iteration": done}))
+  try:
+    segment = run.drive(lambda s: trainer.run(s, hparams, num_iterations=chunk), state, total=total, chunk=chunk,
+                        first=done, history=history, on_chunk=on_chunk,
+                        snapshot=lambda done, metrics: (done, metrics, {"iteration": done}))
+  finally:
+    display.close()  # the terminal's bar ends whatever ended the loop
   if segment.end == "halted":
     return EXIT_NONFINITE
   if segment.end == "stopped":
@@ -206,7 +218,6 @@ def train(plan: TrainPlan) -> int:
   all_metrics = segment.history
   outputs.write_metrics(run_dir, all_metrics)  # a resumed run that had nothing left to do rewrites them too
   wall = run.seconds()
-  ret, cost = _last_100_mean(all_metrics, "episode_return"), _last_100_mean(all_metrics, cost_key)
   outputs.save_params(os.path.join(run_dir, "params.npz"), jax.device_get(trainer.policy_params(segment.state)))
   if args.plot:
     plotting.plot_learning_curves(all_metrics, os.path.join(run_dir, "curves.png"), threshold=threshold,
@@ -214,8 +225,9 @@ def train(plan: TrainPlan) -> int:
   outputs.write_json(os.path.join(run_dir, "summary.json"), {
       "wall_s": wall, "wall_s_all_segments": run.elapsed_s(wall),
       "samples": int(all_metrics["samples"][-1]),
-      "final_return": ret, "final_cost": cost, "final_statistic": "mean of the last 100 finished episodes",
-      "cost_threshold": threshold, "device": metadata.device_name(),
+      **{names.last100(n): _last_100_mean(all_metrics, n) for n in names.SUMMARIZED},
+      "statistic": f"*_last100: {names.LAST100_MEANING}", "cost_threshold": threshold,
+      "threshold_statistic": cost_last100, "device": metadata.device_name(),
       "resumed_from_iteration": None if plan.resume_meta is None else int(plan.resume_meta["iteration"])})
   run.close()
   sinks.close()

@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from focops_jax import algos, probe_envs
+from focops_jax import algos, names, probe_envs
 from focops_jax.algos import cpo
 from focops_jax.config import ALGORITHM_SETTINGS, TRACED_FIELDS, TrainConfig, paper_config
 from focops_jax.train import make_train
@@ -108,7 +108,7 @@ def test_learns_the_speed_limit_probe(algo):
   """
   cfg, b, metrics = _trained(algo)
   half = cfg.num_iterations // 2
-  returns, jc_hat = metrics["episode_return"], metrics["jc_hat"]
+  returns, jc_hat = metrics[names.RETURN_ITER_MEAN], metrics["jc_hat"]
   assert np.all(metrics["nonfinite"] == 0)
   first_return = returns[np.isfinite(returns)][0]
   assert np.nanmean(returns[half:]) > first_return + 20.0

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from focops_jax import probe_envs
-from focops_jax import normalization
+from focops_jax import names, normalization
 from focops_jax.config import TrainConfig
 from focops_jax.train import make_train
 
@@ -95,11 +95,12 @@ def test_focops_learns_the_speed_limit_probe_within_its_threshold():
   _, constrained = trainer.train(None, hp)
   _, unconstrained = trainer.train(None, hp.replace(nu_max=jnp.float32(0.0)))
   half = cfg.num_iterations // 2
-  first_return = constrained["episode_return"][np.isfinite(constrained["episode_return"])][0]
-  assert np.nanmean(constrained["episode_return"][half:]) > first_return + 20.0
+  first_return = constrained[names.RETURN_ITER_MEAN][np.isfinite(constrained[names.RETURN_ITER_MEAN])][0]
+  assert np.nanmean(constrained[names.RETURN_ITER_MEAN][half:]) > first_return + 20.0
   assert np.nanmean(constrained["jc_hat"][half:]) <= 1.1 * b
   assert np.nanmean(unconstrained["jc_hat"][half:]) > 2.0 * b  # the bound binds: without nu it is broken
-  assert np.nanmean(unconstrained["episode_return"][half:]) > np.nanmean(constrained["episode_return"][half:])
+  ret = names.RETURN_ITER_MEAN
+  assert np.nanmean(unconstrained[ret][half:]) > np.nanmean(constrained[ret][half:])
   assert np.max(constrained["nu"]) > 0.5
   # Iterations without a finished episode (100-step episodes, 64-step unrolls) have no J_C-hat: nu holds.
   none_finished = constrained["episodes_finished"] == 0

@@ -16,7 +16,7 @@ import types
 import numpy as np
 import pytest
 
-from focops_jax import cli, logging_sinks, presets, provenance
+from focops_jax import cli, logging_sinks, names, presets, provenance
 from focops_jax.train import METRIC_NAMES
 
 BATCH = 2 * 16
@@ -84,14 +84,39 @@ def test_progress_and_summary_show_the_last_100_episode_means(logged_run):
 
   rows = _metrics_csv(logged_run.out)
   episodes = [float(r["episodes_finished"]) for r in rows]
-  expected = {key: last_episodes_mean([float(r[key]) for r in rows], episodes)
-              for key in ("episode_return", "episode_discounted_cost")}
+  expected = {key: last_episodes_mean([float(r[key]) for r in rows], episodes) for key in names.SUMMARIZED}
   final_line = [line for line in logged_run.printed.splitlines() if line.split()[:1] == [str(ITERATIONS)]][0]
-  assert float(final_line.split()[2].replace(",", "")) == pytest.approx(expected["episode_return"], abs=0.05)
+  assert float(final_line.split()[2].replace(",", "")) == pytest.approx(expected[names.RETURN_ITER_MEAN], abs=0.05)
   summary = json.loads((logged_run.out / "summary.json").read_text())
-  assert summary["final_return"] == pytest.approx(expected["episode_return"])
-  assert summary["final_cost"] == pytest.approx(expected["episode_discounted_cost"])
+  for key in names.SUMMARIZED:
+    assert summary[names.last100(key)] == pytest.approx(expected[key])
   assert "last 100 finished episodes" in logged_run.printed.splitlines()[0]
+
+
+def test_console_summary_and_metrics_name_each_statistic_once(logged_run):
+  """One name per number: the console's columns are summary.json's keys (`*_last100`), metrics.csv's
+  per-iteration columns are `*_iter_mean` (never the console's names), and each cost says its discounting."""
+  header = next(line for line in logged_run.printed.splitlines() if line.split()[:1] == ["iter"]).split()
+  assert header[2:4] == ["return_last100", "cost_discounted_last100"]  # probe-speed's b is discounted
+  summary = json.loads((logged_run.out / "summary.json").read_text())
+  assert set(header[2:4]) <= set(summary) and summary["threshold_statistic"] == "cost_discounted_last100"
+  assert {"final_return", "final_cost"}.isdisjoint(summary)
+  columns = set(_metrics_csv(logged_run.out)[0])
+  assert {"return_iter_mean", "cost_discounted_iter_mean", "cost_undiscounted_iter_mean"} <= columns
+  assert not {name for name in columns if name.startswith("episode_") or name.endswith("_last100")}
+  assert {"train/return_iter_mean", "train/cost_discounted_iter_mean"} <= set(logged_run.first_scalars)
+
+
+def test_progress_lines_are_plain_with_the_time_left_when_stdout_is_not_a_terminal(logged_run):
+  """Captured output is not a terminal: plain lines (no bar, no escape codes), one per chunk, each with the
+  time left, unknown ("?") only after the first chunk, whose compile does not pace the rest."""
+  lines = logged_run.printed.splitlines()
+  assert "\x1b" not in logged_run.printed and "\r" not in logged_run.printed
+  header = next(i for i, line in enumerate(lines) if line.split()[:1] == ["iter"])
+  assert lines[header].split()[-2:] == ["samples/s", "eta"]
+  chunks = [line for line in lines[header + 1:] if line.split()[:1] in (["4"], ["8"])]
+  assert len(chunks) == 2 and "? " in chunks[0] and "first chunk incl. compile" in chunks[0]
+  assert chunks[1].rstrip().endswith(" s") and "?" not in chunks[1]
 
 
 def test_tensorboard_event_files_hold_every_metric_at_its_samples_step(logged_run):
@@ -107,10 +132,11 @@ def test_tensorboard_event_files_hold_every_metric_at_its_samples_step(logged_ru
     assert [s for s, _ in points] == steps, name
     np.testing.assert_allclose([v for _, v in points], [float(r[name]) for r in rows], rtol=1e-6, err_msg=name)
   # episode statistics only where an episode ended (NaN elsewhere in metrics.csv)
-  ended = [(int(r["samples"]), float(r["episode_return"])) for r in rows if int(float(r["episodes_finished"])) > 0]
-  assert ended and [s for s, _ in scalars["train/episode_return"]] == [s for s, _ in ended]
-  np.testing.assert_allclose([v for _, v in scalars["train/episode_return"]], [v for _, v in ended], rtol=1e-6)
-  assert all(math.isnan(float(r["episode_return"])) for r in rows if int(float(r["episodes_finished"])) == 0)
+  ret = names.RETURN_ITER_MEAN
+  ended = [(int(r["samples"]), float(r[ret])) for r in rows if int(float(r["episodes_finished"])) > 0]
+  assert ended and [s for s, _ in scalars[f"train/{ret}"]] == [s for s, _ in ended]
+  np.testing.assert_allclose([v for _, v in scalars[f"train/{ret}"]], [v for _, v in ended], rtol=1e-6)
+  assert all(math.isnan(float(r[ret])) for r in rows if int(float(r["episodes_finished"])) == 0)
   # throughput once per chunk after the first (which includes the compile)
   assert [s for s, _ in scalars["perf/samples_per_sec"]] == [BATCH * ITERATIONS]
 
@@ -164,7 +190,8 @@ def test_the_run_folder_records_its_provenance_and_a_config_file_that_reads_back
 def _fake_chunk(first, count, offset=0.0):
   """Per-iteration metrics like the trainer's: iterations first..first+count-1."""
   it = np.arange(first, first + count)
-  return {"samples": it * BATCH, "nu": it * 0.1 + offset, "episode_return": np.where(it % 2 == 0, it + offset, np.nan),
+  return {"samples": it * BATCH, "nu": it * 0.1 + offset,
+          names.RETURN_ITER_MEAN: np.where(it % 2 == 0, it + offset, np.nan),
           "episodes_finished": (it % 2 == 0).astype(np.int32)}
 
 
@@ -179,7 +206,7 @@ def test_points_logged_after_the_last_checkpoint_of_a_killed_attempt_are_hidden(
   resumed.close()
   scalars = logging_sinks.read_tensorboard_scalars(str(tmp_path / "tb"))
   assert_points(scalars["train/nu"], [(i * BATCH, i * 0.1 + (100.0 if i <= 4 else 0.0)) for i in range(1, 9)])
-  assert [s // BATCH for s, _ in scalars["train/episode_return"]] == [2, 4, 6, 8]
+  assert [s // BATCH for s, _ in scalars[f"train/{names.RETURN_ITER_MEAN}"]] == [2, 4, 6, 8]
   # a fresh start in the same folder moves the old event files aside
   logging_sinks.open_sinks(str(tmp_path), options, {}).close()
   assert logging_sinks.read_tensorboard_scalars(str(tmp_path / "tb")) == {}

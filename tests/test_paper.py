@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from experiments import paper, studies, sweep_results, tables
-from focops_jax import presets, provenance
+from focops_jax import names, presets, provenance
 from focops_jax.config import paper_config
 from focops_jax.thresholds import calibrated_thresholds
 
@@ -56,7 +56,7 @@ def test_figure1_and_table4_from_the_same_sweeps(root, capsys):
   assert {r["algo"] for r in table} == set(studies.CONSTRAINED_ALGOS)
   for row in table:
     runs = sweep_results.read_sweep(studies.SweepSpec("probe-speed", row["algo"], "default").folder(root))
-    final_return, final_cost = runs.last100("episode_return"), runs.last100(runs.cost_key)
+    final_return, final_cost = runs.last100(names.RETURN_ITER_MEAN), runs.last100(runs.cost_key)
     feasible = np.flatnonzero(final_cost <= runs.threshold)
     assert row["feasible_seeds"] == feasible.size
     if feasible.size:  # the best feasible seed was evaluated, and its numbers are an interval
@@ -130,7 +130,8 @@ def test_table5_is_normalised_by_unconstrained_ppo(root):
   grid = sweep_results.read_sweep(studies.SweepSpec("probe-speed", "focops", "lam").folder(root))
   for row in doc["rows"]:
     chosen = grid.select(lam=row["lam"])
-    expected = np.nanmean(grid.last100("episode_return")[chosen]) / np.nanmean(ppo.last100("episode_return"))
+    ret = names.RETURN_ITER_MEAN
+    expected = np.nanmean(grid.last100(ret)[chosen]) / np.nanmean(ppo.last100(ret))
     assert row["probe-speed"][0] == pytest.approx(expected)
     assert row["all"] == pytest.approx(row["probe-speed"])
   text = open(os.path.join(root, "table5.md")).read()
@@ -157,7 +158,7 @@ def test_the_committed_table4_chose_each_algorithms_best_feasible_seed(results):
       assert not spec.finished(results) and "reward" not in row
       continue
     runs = sweep_results.read_sweep(spec.folder(results))
-    final_return, final_cost = runs.last100("episode_return"), runs.last100(runs.cost_key)
+    final_return, final_cost = runs.last100(names.RETURN_ITER_MEAN), runs.last100(runs.cost_key)
     feasible = np.flatnonzero(np.isfinite(final_return) & (final_cost <= runs.threshold))
     assert row["feasible_seeds"] == feasible.size
     assert row["threshold"] == pytest.approx(runs.threshold)

@@ -7,7 +7,7 @@ import jax
 import numpy as np
 import pytest
 
-from focops_jax import grid
+from focops_jax import grid, names, progress
 from focops_jax.cli import SweepArgs, sweep_plan
 from focops_jax.config import TrainConfig
 from focops_jax.sweep import last_episodes_mean, run_sweep
@@ -46,7 +46,7 @@ def test_grid_runs_equal_the_same_runs_made_one_by_one(swept):
     hp = grid.stack_hparams(base, [result.points[run]])
     hp = jax.tree.map(lambda x: x[0], hp)
     _, single = trainer.train(None, hp)
-    for name in ("episode_return", "nu", "kl", "policy_loss", "value_loss"):
+    for name in (names.RETURN_ITER_MEAN, "nu", "kl", "policy_loss", "value_loss"):
       np.testing.assert_allclose(result.metrics[name][run], np.asarray(single[name]), rtol=2e-4, atol=2e-5,
                                  err_msg=f"run {run} {name}")
 
@@ -68,7 +68,8 @@ def test_tidy_csv_has_a_row_per_run_and_iteration_with_every_hyperparameter(swep
   with open(os.path.join(out, "results.csv")) as f:
     rows = list(csv.DictReader(f))
   assert len(rows) == 8 * CONFIG.num_iterations
-  for column in ("run", "lam", "nu_max", "seed", "delta", "iteration", "samples", "episode_return", "nu"):
+  for column in ("run", "lam", "nu_max", "seed", "delta", "iteration", "samples", names.RETURN_ITER_MEAN,
+                 names.COST_DISCOUNTED_ITER_MEAN, names.COST_UNDISCOUNTED_ITER_MEAN, "nu"):
     assert column in rows[0]
   run5 = [r for r in rows if r["run"] == "5"]
   assert float(run5[0]["lam"]) == result.points[5]["lam"]
@@ -83,8 +84,8 @@ def test_progress_reports_the_summary_statistic_of_the_iterations_so_far(swept):
   lines = [line for line in PROGRESS if line.startswith("group 1/1 iter ")]
   assert [line.split(":")[0] for line in lines] == [f"group 1/1 iter {i}/6" for i in (2, 4, 6)]
   m = result.metrics
-  shown = [line.split("last-100-episode return ")[1].split(" ")[0] for line in lines]
-  per_run = [[last_episodes_mean(r[:done], e[:done]) for r, e in zip(m["episode_return"], m["episodes_finished"])]
+  shown = [line.split(f"{names.RETURN_LAST100} ")[1].split(" ")[0] for line in lines]
+  per_run = [[last_episodes_mean(r[:done], e[:done]) for r, e in zip(m[names.RETURN_ITER_MEAN], m["episodes_finished"])]
              for done in (2, 4, 6)]
   # 100-step episodes at 32 steps per iteration end in iterations 4 and 7: none in the first chunk, and
   # none in the last either, where the line must still show the mean so far.
@@ -124,11 +125,35 @@ def test_sweep_plan_parses_a_paper_style_grid():
   assert seeds == (0, 1, 2) and config.total_samples == 1_000_000
 
 
-def test_progress_eta_is_paced_by_the_chunks_after_the_first(monkeypatch):
-  from focops_jax import sweep as sweep_module
-  clock = iter([100.0, 130.0, 150.0])  # the first chunk (compile included) ends at 100 s
-  monkeypatch.setattr(sweep_module.time, "perf_counter", lambda: next(clock))
-  pace = sweep_module._Pace(total=40)
-  assert pace.eta(10) == ""                            # nothing to pace by yet
-  assert pace.eta(20) == ", about 60 s left"           # 10 iterations in 30 s, 20 to go
-  assert pace.eta(40) == ""                            # done
+def test_progress_names_its_statistics_and_gives_the_time_left_from_the_first_chunk_on(swept):
+  """The program is compiled before the first chunk runs, so that chunk is already timed: the time left shows
+  from the first line on (it used to wait for a second, then a third chunk), and no longer once done."""
+  lines = [line for line in PROGRESS if line.startswith("group 1/1 iter ")]
+  assert all(f"{names.RETURN_LAST100} " in line and "cost_discounted_last100 " in line and
+             "(mean [min, max] over runs)" in line for line in lines)
+  assert "left" in lines[0] and "left" in lines[1] and "left" not in lines[-1]
+
+
+def test_summary_csv_names_its_statistics_as_the_progress_does(swept):
+  """summary.csv's last-100-episode columns are the progress lines' names (and both costs, each named by its
+  discounting); each is the statistic of results.csv's per-iteration column of the same stem."""
+  result, out = swept
+  with open(os.path.join(out, "summary.csv")) as f:
+    summary = list(csv.DictReader(f))
+  m = result.metrics
+  for stem in ("return", "cost_discounted", "cost_undiscounted"):
+    column = [float(r[f"{stem}_last100"]) for r in summary]
+    expected = [last_episodes_mean(v, e) for v, e in zip(m[f"{stem}_iter_mean"], m["episodes_finished"])]
+    np.testing.assert_allclose(column, expected, rtol=1e-6)
+  assert not {"last100_return", "last100_cost"} & set(summary[0])
+
+
+def test_time_left_is_paced_from_the_clock_start():
+  assert progress.seconds_left(40, 10, None, 100.0) is None                # no clock yet
+  assert progress.seconds_left(40, 10, (10, 100.0), 130.0) is None         # nothing timed since it started
+  assert progress.seconds_left(40, 20, (10, 100.0), 130.0) == pytest.approx(60.0)  # 10 in 30 s, 20 to go
+  assert progress.seconds_left(40, 40, (10, 100.0), 150.0) == 0.0
+  pace = progress.Pace(total=1000)
+  pace.start(200, now=10.0)                                                # the compile chunk is behind it
+  assert pace.left(600, now=30.0) == pytest.approx(20.0)                    # 400 in 20 s, 400 to go
+  assert [progress.format_seconds(s) for s in (None, 42.4, 185, 3720)] == ["?", "42 s", "3 min 05 s", "1 h 02 min"]
