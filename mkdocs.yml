@@ -9,6 +9,7 @@ nav:
   - Baselines: baselines.md
   - Tasks: envs.md
   - Cost semantics: cost-semantics.md
+  - "Outputs: what each number is called": outputs.md
   - Reliability: reliability.md
 markdown_extensions:
   - tables

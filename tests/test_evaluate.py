@@ -122,6 +122,9 @@ def test_eval_command_writes_every_episode_summaries_and_a_table(probe_run, tmp_
   assert cli.main(["eval", str(probe_run), "--episodes", "3", "--seeds", "2", "--out", str(out)]) == 0
   printed = capsys.readouterr().out
   assert "mjx        deterministic" in printed and "mjx        stochastic" in printed and "mean <= b" in printed
+  header = next(line for line in printed.splitlines() if line.startswith("backend"))
+  for label in ("return [95% CI]", "cost_discounted [95% CI]", "cost_undiscounted [95% CI]", "length [95% CI]"):
+    assert label in header  # an interval says what it is (a sweep's progress gives [min, max] over runs)
   doc = _read(out)
   assert doc["env"] == "probe-speed" and doc["threshold"] == 25.0 and doc["threshold_is_discounted"] is True
   assert doc["seeds"] == [0, 1] and doc["episodes_per_seed"] == 3 and doc["source_kind"] == "params"
