@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from focops_jax import probe_envs
+from focops_jax import names, probe_envs
 from focops_jax.config import TrainConfig
 from focops_jax.train import METRIC_NAMES, make_train
 
@@ -48,7 +48,7 @@ def test_one_call_runs_every_iteration(trainer, trained):
                              rtol=1e-5)
   assert float(state.obs_stats.count) == 64 * NUM_ITERATIONS
   assert np.all(metrics["episodes_finished"] >= 4) and np.all(np.isfinite(metrics["jc_hat"]))
-  np.testing.assert_array_equal(metrics["episode_length"], 10.0)
+  np.testing.assert_array_equal(metrics[names.LENGTH_ITER_MEAN], 10.0)
   expected_nu, nu = [], 0.0
   for jc_hat in metrics["jc_hat"]:  # Algorithm 2's step on each iteration's J_C-hat
     nu = min(max(nu + 0.01 * (jc_hat - 2.0), 0.0), 2.0)

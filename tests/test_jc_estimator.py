@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from focops_jax import episodes, probe_envs, rollout
+from focops_jax import episodes, names, probe_envs, rollout
 
 GAMMA = 0.99
 
@@ -101,7 +101,7 @@ def test_reset_each_iteration_collects_every_batch_from_fresh_episodes():
                       total_samples=150 * 6, reset_each_iteration=reset, stagger_episodes=False)
     trainer = make_train(cfg)
     _, metrics = jax.jit(trainer.train)(None, trainer.hparams())
-    return np.asarray(metrics["episodes_finished"]), np.asarray(metrics["episode_length"])
+    return np.asarray(metrics["episodes_finished"]), np.asarray(metrics[names.LENGTH_ITER_MEAN])
 
   counts, lengths = finished(reset=True)
   assert counts.tolist() == [1.0] * 6 and lengths.tolist() == [100.0] * 6
