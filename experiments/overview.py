@@ -26,7 +26,6 @@ import os
 import sys
 from typing import Any, Sequence
 
-import numpy as np
 
 from focops_jax import envs, names
 from focops_jax.stats import bootstrap_mean_ci
@@ -78,7 +77,8 @@ def read_folder(folder: str, root: str) -> list[Entry]:
   with open(os.path.join(folder, "sweep.json")) as f:
     manifest = json.load(f)
   config = manifest["config"]
-  discounted = bool(envs.make_env(config["env"]).threshold_is_discounted)  # the threshold's unit
+  discounted = bool(envs.make_env(config["env"], cost_mode=config.get("cost_mode", "paper"))
+                   .threshold_is_discounted)  # the threshold's unit
   rows = [names.current(row, discounted) for row in _read_csv(os.path.join(folder, "summary.csv"))]
   if not rows:
     raise ValueError(f"{folder}/summary.csv has no runs")
