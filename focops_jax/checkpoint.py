@@ -25,6 +25,7 @@ import dataclasses
 import logging
 import os
 import shutil
+import tempfile
 import time
 from typing import Any, Mapping
 
@@ -126,9 +127,12 @@ def _saved_array(state_items: Any, index: int, entry: Mapping[str, Any]) -> np.n
   return np.asarray(state_items[_leaf_name(index)])
 
 
-def _describe_differences(kind: str, found: Mapping[str, Any], wanted: Mapping[str, Any]) -> list[str]:
+def _describe_differences(kind: str, found: Mapping[str, Any], wanted: Mapping[str, Any],
+                          may_grow: tuple[str, ...] = ()) -> list[str]:
   lines = []
   for name in sorted(set(found) | set(wanted)):
+    if name in may_grow and name in found and name in wanted and found[name] <= wanted[name]:
+      continue
     if name not in found:
       lines.append(f"{kind}.{name}: not in the checkpoint (written by another version?); this run has "
                    f"{wanted[name]!r}")
@@ -139,9 +143,11 @@ def _describe_differences(kind: str, found: Mapping[str, Any], wanted: Mapping[s
   return lines
 
 
-def check_compatible(meta: Mapping[str, Any], expected: Mapping[str, Any], where: str) -> None:
+def check_compatible(meta: Mapping[str, Any], expected: Mapping[str, Any], where: str,
+                     may_grow: tuple[str, ...] = ()) -> None:
   """Refuse a checkpoint whose format version, kind or identity (config, grid, ...) differs from `expected`
-  (a dict with "kind" and any JSON-able fields, compared after `jsonable`)."""
+  (a dict with "kind" and any JSON-able fields, compared after `jsonable`). The config fields in `may_grow`
+  may be smaller in the checkpoint than in `expected` (a run extended: `--total-samples` raised)."""
   version = meta.get("format_version")
   if version != FORMAT_VERSION:
     raise CheckpointMismatch(f"{where}: checkpoint format version {version!r}, this code reads version "
@@ -155,7 +161,7 @@ def check_compatible(meta: Mapping[str, Any], expected: Mapping[str, Any], where
       continue
     wanted, found = jsonable(wanted), meta.get("identity", {}).get(field)
     if isinstance(wanted, dict) and isinstance(found, dict):
-      lines += _describe_differences(field, found, wanted)
+      lines += _describe_differences(field, found, wanted, may_grow if field == "config" else ())
     elif found != wanted:
       lines.append(f"{field}: checkpoint {found!r}, this run {wanted!r}")
   if lines:
@@ -210,14 +216,16 @@ class Checkpointer:
     step = self._require_step(step)
     return self._manager.restore(step, args=self._ocp.args.Composite(meta=self._ocp.args.JsonRestore())).meta
 
-  def restore(self, template: Any, expected: Mapping[str, Any], step: int | None = None) -> Restored:
+  def restore(self, template: Any, expected: Mapping[str, Any], step: int | None = None,
+              may_grow: tuple[str, ...] = ()) -> Restored:
     """The newest complete checkpoint (or `step`) as `template`'s pytree (e.g. `jax.eval_shape(init, ...)`).
 
-    Raises CheckpointMismatch where the checkpoint's format, kind, identity or state layout differ."""
+    Raises CheckpointMismatch where the checkpoint's format, kind, identity or state layout differ (bar
+    growth of the `may_grow` config fields, as `check_compatible`)."""
     step = self._require_step(step)
     where = f"checkpoint {os.path.join(self.directory, str(step))}"
     meta = self.read_meta(step)
-    check_compatible(meta, expected, where)
+    check_compatible(meta, expected, where, may_grow)
     saved_layout = meta["state_layout"]
     wanted_layout = state_layout(template)
     strip = lambda layout: [(e["path"], e["shape"], e["dtype"]) for e in layout]
@@ -256,7 +264,8 @@ class Checkpointer:
     return self._manager.restore(step, args=ocp.args.Composite(
         state=ocp.args.StandardRestore(), history=ocp.args.StandardRestore(), meta=ocp.args.JsonRestore()))
 
-  def restore_newest(self, template: Any, expected: Mapping[str, Any], log=print) -> Restored:
+  def restore_newest(self, template: Any, expected: Mapping[str, Any], log=print,
+                     may_grow: tuple[str, ...] = ()) -> Restored:
     """`restore` of the newest checkpoint that can be read. One that fails to read (a damaged disk, a
     truncated copy) is set aside with a warning and the one before it is tried; a checkpoint that reads
     but belongs to another run raises CheckpointMismatch at once."""
@@ -265,7 +274,7 @@ class Checkpointer:
       raise NoCheckpoint(f"{self.directory}: no complete checkpoint to resume from")
     for step in reversed(steps):
       try:
-        return self.restore(template, expected, step)
+        return self.restore(template, expected, step, may_grow)
       except (CheckpointMismatch, NoCheckpoint):
         raise
       except Exception as error:  # noqa: BLE001 - any read failure: fall back to the previous checkpoint
@@ -311,22 +320,30 @@ def newest_step(directory: str) -> int | None:
     checkpoints.close()
 
 
-def check_run_folder(directory: str, *, resume: bool, expected: Mapping[str, Any],
-                     out_flag: str = "--out") -> dict[str, Any] | None:
-  """Before anything is computed: with `resume`, the newest checkpoint's meta, checked against `expected`;
-  without, refuse a folder that already holds checkpoints (they would be mixed with a new run's)."""
+def newest_meta(directory: str, out_flag: str = "--out") -> dict[str, Any]:
+  """The meta of the newest complete checkpoint in `directory`, for --resume; NoCheckpoint if there is none."""
   step = newest_step(directory)
+  if step is None:
+    raise NoCheckpoint(f"--resume: {directory} holds no complete checkpoint to resume from (is {out_flag} the "
+                       "run's folder? was it run with --checkpoint-every 0, or killed before the first one?)")
+  checkpoints = Checkpointer(directory, read_only=True)
+  try:
+    return checkpoints.read_meta(step)
+  finally:
+    checkpoints.close()
+
+
+def check_run_folder(directory: str, *, resume: bool, expected: Mapping[str, Any], out_flag: str = "--out",
+                     may_grow: tuple[str, ...] = ()) -> dict[str, Any] | None:
+  """Before anything is computed: with `resume`, the newest checkpoint's meta, checked against `expected`
+  (`may_grow` as for `check_compatible`); without, refuse a folder that already holds checkpoints (they would
+  be mixed with a new run's)."""
   if resume:
-    if step is None:
-      raise NoCheckpoint(f"--resume: {directory} holds no complete checkpoint to resume from (is {out_flag} the "
-                         "run's folder? was it run with --checkpoint-every 0, or killed before the first one?)")
-    checkpoints = Checkpointer(directory, read_only=True)
-    try:
-      meta = checkpoints.read_meta(step)
-    finally:
-      checkpoints.close()
-    check_compatible(meta, expected, f"--resume: checkpoint {os.path.join(directory, str(step))}")
+    meta = newest_meta(directory, out_flag)
+    check_compatible(meta, expected, f"--resume: checkpoint {os.path.join(directory, str(meta['step']))}",
+                     may_grow)
     return meta
+  step = newest_step(directory)
   if step is not None:
     raise ValueError(f"{out_flag}: {os.path.dirname(directory)} already holds a run with checkpoints (newest: "
                      f"step {step}); pass --resume to continue it, or choose another {out_flag} (or delete "
@@ -334,16 +351,52 @@ def check_run_folder(directory: str, *, resume: bool, expected: Mapping[str, Any
   return None
 
 
-def ensure_writable_dir(path: str, flag: str) -> str:
-  """Create `path` if needed and prove a file can be written there; a clear error naming `flag` if not."""
+# What `focops train` and `focops sweep` write in their folder (and `focops eval` by default): a folder that
+# holds any of them holds a run, which a new run writes over only with --force.
+RUN_FILES = ("config.json", "config.toml", "provenance.json", "metrics.csv", "metrics.json", "params.npz",
+             "summary.json", "curves.png", "failure.json", "failure-superseded.json", "eval.json", "results.csv",
+             "summary.csv", "sweep.json", "checkpoints", "policies", "tb")
+
+
+def run_files(folder: str) -> list[str]:
+  """The `RUN_FILES` that `folder` holds."""
+  return [name for name in RUN_FILES if os.path.lexists(os.path.join(folder, name))]
+
+
+def check_new_run(folder: str, force: bool, flag: str = "--out") -> None:
+  """Refuse to start a new run in a folder that holds one, unless `force`."""
+  found = run_files(folder)
+  if found and not force:
+    raise ValueError(f"{flag}: {folder} already holds a run ({', '.join(found)}); pass --resume to continue it, "
+                     f"--force to replace it (its files are deleted first), or choose another {flag}")
+
+
+def clear_run(folder: str) -> None:
+  """Delete the earlier run's `RUN_FILES` from `folder` (--force): a new run's files are never mixed with an
+  old run's (its checkpoints taken for the new run's, its params.npz read with the new config). Other files
+  stay."""
+  for name in run_files(folder):
+    path = os.path.join(folder, name)
+    if os.path.isdir(path) and not os.path.islink(path):
+      shutil.rmtree(path)
+    else:
+      os.unlink(path)
+
+
+def check_writable_dir(path: str, flag: str) -> str:
+  """`path` as an absolute path, refused (a message naming `flag`) unless it is a folder, or can be made one,
+  where files can be written. Nothing is created: the command makes the folder when it writes."""
   path = os.path.abspath(path)
   if os.path.exists(path) and not os.path.isdir(path):
     raise ValueError(f"{flag}: {path} exists and is not a folder")
-  try:
-    os.makedirs(path, exist_ok=True)
-    probe = os.path.join(path, f".write-test-{os.getpid()}")
-    with open(probe, "w") as f:
-      f.write("ok")
+  existing = path
+  while not os.path.exists(existing):  # the nearest folder that exists: the one the command writes into
+    existing = os.path.dirname(existing)
+  if not os.path.isdir(existing):
+    raise ValueError(f"{flag}: cannot write to {path}: {existing} is a file")
+  try:  # a probe file, removed at once: permissions, a read-only mount
+    fd, probe = tempfile.mkstemp(dir=existing, prefix=".write-test-")
+    os.close(fd)
     os.unlink(probe)
   except OSError as error:
     raise ValueError(f"{flag}: cannot write to {path}: {error.strerror or error}") from None

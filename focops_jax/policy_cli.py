@@ -79,7 +79,7 @@ def _writable_file(path: str, flag: str, suffixes: tuple[str, ...]) -> str:
   path = os.path.abspath(path)
   if os.path.isdir(path):
     raise ValueError(f"{flag}: {path} is a folder")
-  checkpoint.ensure_writable_dir(os.path.dirname(path), flag)
+  checkpoint.check_writable_dir(os.path.dirname(path), flag)
   return path
 
 
@@ -245,7 +245,9 @@ class ExportArgs:
   run: Annotated[str, tyro.conf.Positional, tyro.conf.arg(metavar="RUN")]
   """A run folder, its params.npz, its checkpoints/ folder or one checkpoint folder (as for `focops eval`)."""
   out: Annotated[str, tyro.conf.Positional, tyro.conf.arg(metavar="OUT")]
-  """The .npz to write."""
+  """The .npz to write, in a folder that exists; never a run's own params.npz."""
+  force: bool = False
+  """Write over OUT if it exists."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -260,6 +262,15 @@ def export_plan(args: ExportArgs) -> ExportPlan:
   from focops_jax.train import make_train
 
   out = _writable_file(args.out, "OUT", (".npz",))
+  folder = os.path.dirname(out)
+  if not os.path.isdir(folder):
+    raise ValueError(f"OUT: the folder {folder} does not exist; export creates none (make it first)")
+  run_weights = os.path.basename(out) == saved_policy.PARAMS_FILE
+  if run_weights and os.path.exists(os.path.join(folder, saved_policy.CONFIG_FILE)):  # even with --force
+    raise ValueError(f"OUT: {out} is a run's own {saved_policy.PARAMS_FILE}, which eval and export read; an export "
+                     "(another format) would replace the run's weights: write it elsewhere")
+  if os.path.exists(out) and not args.force:
+    raise ValueError(f"OUT: {out} exists; pass --force to write over it, or choose another path")
   saved = saved_policy.load_saved_policy(args.run, "RUN")
   saved_policy.check_fits(saved, make_train(saved.config).networks)
   return ExportPlan(saved=saved, out=out)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import tomllib
 import types
 import typing
@@ -23,6 +24,7 @@ from focops_jax.config import TrainConfig, paper_config
 
 DEFAULT_ENV = "hopper-speed"
 DEFAULT_PRESET = "paper"
+RUN_CONFIG_FILE = "config.toml"  # a run folder's resolved config (`dump_toml`), written at each start
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,7 +56,7 @@ CONFIG_FILE_KEYS = ("preset",) + FIELD_NAMES
 @dataclasses.dataclass(frozen=True)
 class Resolved:
   config: TrainConfig
-  preset: str
+  preset: str | None  # None: not recorded (a run folder's config.json)
   config_file: str | None
   file_values: Mapping[str, Any]  # what the config file set (checked, converted), preset excluded
 
@@ -108,6 +110,54 @@ def resolve(*, env: str | None = None, preset: str | None = None, config_file: s
   chosen.setdefault("env", DEFAULT_ENV)
   config = preset_config(name, **chosen)
   return Resolved(config=config, preset=name, config_file=config_file, file_values=file_values)
+
+
+def run_config(run_dir: str) -> Resolved:
+  """The config a run folder was run with: its config.toml, else (a run from before config.toml) the config
+  of its config.json. ValueError naming --out where it has neither."""
+  path = os.path.join(run_dir, RUN_CONFIG_FILE)
+  if os.path.exists(path):
+    return resolve(config_file=path)
+  if os.path.exists(os.path.join(run_dir, "config.json")):
+    from focops_jax.saved_policy import manifest_config
+
+    return Resolved(config=manifest_config(run_dir), preset=None, config_file=None, file_values={})
+  raise ValueError(f"--resume: {run_dir} holds no run to resume: no {RUN_CONFIG_FILE} or config.json (is --out "
+                   "the run's folder?)")
+
+
+def resume_config(run: Resolved, *, env: str | None = None, preset: str | None = None,
+                  config_file: str | None = None, flags: Mapping[str, Any] | None = None,
+                  may_grow: tuple[str, ...] = ()) -> tuple[TrainConfig, list[str]]:
+  """The run's config (`run_config`) with what is given now on top (`flags`, None = not given; a config
+  file's keys; `env`; `preset`), and each given value that differs from the run's ("lam 1.5 -> 2.0"),
+  growth of a `may_grow` field excepted."""
+  given = read_config_file(config_file) if config_file is not None else {}
+  asked_preset = preset if preset is not None else given.pop("preset", None)
+  given.pop("preset", None)
+  given.update({k: v for k, v in (flags or {}).items() if v is not None})
+  unknown = sorted(set(given) - set(FIELD_NAMES))
+  if unknown:
+    raise ValueError(f"not TrainConfig fields: {', '.join(unknown)}")
+  if env is not None:
+    given["env"] = env
+  differences = []
+  if asked_preset is not None and asked_preset != run.preset:
+    check_preset(asked_preset)
+    differences.append(f"preset {run.preset or '(not recorded)'} -> {asked_preset}")
+  config = run.config.replace(**given)  # validated as any config, aliases resolved
+  for name in FIELD_NAMES:
+    old, new = getattr(run.config, name), getattr(config, name)
+    if old != new and not (name in may_grow and new > old):
+      differences.append(f"{name} {old!r} -> {new!r}")
+  return config, differences
+
+
+def refuse_resume(run_dir: str, differences: list[str], may_change: str) -> ValueError:
+  """The error of a --resume asked to change what a resumed run cannot: each difference, and what to do."""
+  return ValueError(f"--resume: {run_dir} was run with other settings than given here: {'; '.join(differences)}. "
+                    f"Leave these out to continue it as it was (--resume reads its {RUN_CONFIG_FILE}); "
+                    f"{may_change}; for other settings, start a new run in another --out")
 
 
 def read_config_file(path: str) -> dict[str, Any]:

@@ -27,7 +27,7 @@ from focops_jax.metadata import device_name, git_commit, versions, write_atomic
 from focops_jax.config import TrainConfig
 
 PROVENANCE_FILE = "provenance.json"
-CONFIG_TOML = "config.toml"
+CONFIG_TOML = presets.RUN_CONFIG_FILE
 # Environment variables that change what XLA/JAX compute or where (flags, precision, visible devices).
 ENV_VAR_PATTERN = re.compile(r"^(XLA_|JAX_|TF_CPP_|CUDA_VISIBLE_DEVICES$|NVIDIA_VISIBLE_DEVICES$|MUJOCO_GL$)")
 # Besides the project's own requirements: what writes the logs and what jax runs on.

@@ -88,9 +88,10 @@ class Run:
     """Seconds over all the job's processes (None where an earlier one's are unknown)."""
     return checkpoint.elapsed_s(self.earlier_s, self.seconds() if seconds is None else seconds)
 
-  def restore(self, template: Any, log: Callable[[str], None]) -> checkpoint.Restored:
-    """The newest readable checkpoint matching this job's identity, as `template`'s pytree."""
-    restored = self.checkpoints.restore_newest(template, self.identity, log=log)
+  def restore(self, template: Any, log: Callable[[str], None], may_grow: tuple[str, ...] = ()) -> checkpoint.Restored:
+    """The newest readable checkpoint matching this job's identity, as `template`'s pytree; the config fields
+    in `may_grow` may be smaller in it (a run extended, `checkpoint.check_compatible`)."""
+    restored = self.checkpoints.restore_newest(template, self.identity, log=log, may_grow=may_grow)
     self.earlier_s = restored.meta.get("elapsed_s")
     return restored
 

@@ -84,7 +84,8 @@ def unflatten_params(flat: dict[str, np.ndarray]) -> dict[str, Any]:
   return tree
 
 
-def _run_config(run_dir: str) -> TrainConfig:
+def manifest_config(run_dir: str) -> TrainConfig:
+  """The config in a run folder's config.json (outputs.run_manifest)."""
   path = os.path.join(run_dir, CONFIG_FILE)
   if not os.path.exists(path):
     raise ValueError(f"{run_dir}: no {CONFIG_FILE} (written by `focops train`), so the run's env and networks "
@@ -96,7 +97,7 @@ def _run_config(run_dir: str) -> TrainConfig:
 
 
 def _load_params_file(path: str, run_dir: str) -> SavedPolicy:
-  config = _run_config(run_dir)
+  config = manifest_config(run_dir)
   try:
     with np.load(path, allow_pickle=False) as npz:
       flat = {name: np.asarray(npz[name]) for name in npz.files}

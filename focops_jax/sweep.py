@@ -278,7 +278,7 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
       run.close()
       resumable = (f"checkpoint step {g * num_iterations + segment.done} in {run.checkpoints.directory}; "
                    "--resume continues" if run.checkpoints is not None
-                   else "no checkpoint (checkpoint_every 0): a rerun starts over")
+                   else "no checkpoint (checkpoint_every 0): a rerun with --force starts over")
       raise interrupt.Stopped(f"group {g + 1}/{len(groups)} iteration {segment.done}/{num_iterations} "
                               f"({out_dir}/results.csv holds the iterations so far; {resumable})")
     all_metrics.append(segment.history)

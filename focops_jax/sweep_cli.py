@@ -9,7 +9,7 @@ import dataclasses
 import math
 import os
 import sys
-from typing import Optional
+from typing import Any, Optional
 
 from focops_jax import interrupt, presets
 from focops_jax.config import TrainConfig
@@ -43,8 +43,8 @@ class SweepArgs:
   cost) from experiments/thresholds.json (`python -m experiments.paper thresholds --write-registry`)."""
   axis: tuple[str, ...] = ()
   """Any other traced hyperparameter, as NAME=v1,v2 (e.g. eta=0.01,0.02)."""
-  seeds: str = "1"
-  """A count (10 = seeds 0..9) or a list (0,3,7)."""
+  seeds: Optional[str] = None
+  """A count (10 = seeds 0..9) or a list (0,3,7); default 1 (seed 0), or with --resume the sweep's own."""
   samples: Optional[str] = None
   """Samples per run (default 1e6, or the --config file's total_samples)."""
   num_envs: Optional[int] = None
@@ -71,7 +71,10 @@ class SweepArgs:
   """Save a checkpoint (the group's state + every metric so far) at least every N iterations and after each
   group, under <out>/checkpoints; 0 = never."""
   resume: bool = False
-  """Continue the sweep in --out from its newest complete checkpoint (same grid and settings)."""
+  """Continue the sweep in --out from its newest complete checkpoint, with its own settings (its config.toml
+  and its checkpoint's grid); settings given must be the sweep's."""
+  force: bool = False
+  """Start a new sweep in --out even where a run or sweep is already there: its files are deleted first."""
   out: Optional[str] = None
   """Output folder (default runs/sweep-<env>-<algo>)."""
   tensorboard: bool = False
@@ -80,28 +83,15 @@ class SweepArgs:
 
 def sweep_plan(args: SweepArgs) -> tuple[TrainConfig, dict[str, tuple[float, ...]], tuple[int, ...]]:
   """Validate every flag (messages name the flag) and build the config, the axes and the seeds."""
-  from focops_jax import grid
-  from focops_jax.sweep import SWEEPABLE
+  config = presets.resolve(env=args.env, preset=args.preset, config_file=args.config,
+                           flags=_config_flags(args)).config
+  axes = _given_axes(args, config.env)
+  _check_grid(args, config, axes)
+  return config, axes, _given_seeds(args) or (0,)
 
-  axes: dict[str, tuple[float, ...]] = {}
-  checks = {"lam": dict(positive=True), "nu_max": dict(nonnegative=True, allow_inf=True),
-            "delta": dict(positive=True), "cost_threshold": dict(positive=True)}
-  for name, rules in checks.items():
-    text = getattr(args, name)
-    if name == "cost_threshold" and text == "calibrated":  # App. E: 25/50/75% of unconstrained PPO's cost
-      from focops_jax.thresholds import calibrated_thresholds
 
-      axes[name] = calibrated_thresholds(presets.chosen_env(args.env, args.config))  # --env may be the file's
-    elif text is not None:
-      axes[name] = grid.parse_number_list(f"--{name.replace('_', '-')}", text, **rules)
-  for item in args.axis:
-    name, sep, values = item.partition("=")
-    if not sep or name not in SWEEPABLE:
-      raise ValueError(f"--axis: expected NAME=v1,v2 with NAME one of {', '.join(SWEEPABLE)}, got {item!r}")
-    if name in axes:
-      raise ValueError(f"--axis: {name} is given twice")
-    axes[name] = grid.parse_number_list(f"--axis {name}", values, allow_inf=True)
-  seeds = grid.parse_seeds("--seeds", args.seeds)
+def _config_flags(args: SweepArgs) -> dict[str, Any]:
+  """The TrainConfig fields given as flags (None: not given), --samples as total_samples."""
   samples = None
   if args.samples is not None:
     try:
@@ -113,7 +103,42 @@ def sweep_plan(args: SweepArgs) -> tuple[TrainConfig, dict[str, tuple[float, ...
   flags = {k: getattr(args, k) for k in ("algo", "physics", "num_envs", "unroll_length", "minibatch_size",
                                          "stagger_episodes", "jc_estimator", "reset_each_iteration")}
   flags["total_samples"] = None if samples is None else int(samples)
-  config = presets.resolve(env=args.env, preset=args.preset, config_file=args.config, flags=flags).config
+  return flags
+
+
+def _given_axes(args: SweepArgs, env: str) -> dict[str, tuple[float, ...]]:
+  """The axes given as flags (--lam, ..., --axis NAME=...); `env` is the task of `calibrated` thresholds."""
+  from focops_jax import grid
+  from focops_jax.sweep import SWEEPABLE
+
+  axes: dict[str, tuple[float, ...]] = {}
+  checks = {"lam": dict(positive=True), "nu_max": dict(nonnegative=True, allow_inf=True),
+            "delta": dict(positive=True), "cost_threshold": dict(positive=True)}
+  for name, rules in checks.items():
+    text = getattr(args, name)
+    if name == "cost_threshold" and text == "calibrated":  # App. E: 25/50/75% of unconstrained PPO's cost
+      from focops_jax.thresholds import calibrated_thresholds
+
+      axes[name] = calibrated_thresholds(env)
+    elif text is not None:
+      axes[name] = grid.parse_number_list(f"--{name.replace('_', '-')}", text, **rules)
+  for item in args.axis:
+    name, sep, values = item.partition("=")
+    if not sep or name not in SWEEPABLE:
+      raise ValueError(f"--axis: expected NAME=v1,v2 with NAME one of {', '.join(SWEEPABLE)}, got {item!r}")
+    if name in axes:
+      raise ValueError(f"--axis: {name} is given twice")
+    axes[name] = grid.parse_number_list(f"--axis {name}", values, allow_inf=True)
+  return axes
+
+
+def _given_seeds(args: SweepArgs) -> tuple[int, ...] | None:
+  from focops_jax import grid
+
+  return None if args.seeds is None else grid.parse_seeds("--seeds", args.seeds)
+
+
+def _check_grid(args: SweepArgs, config: TrainConfig, axes: dict[str, tuple[float, ...]]) -> None:
   for name, values in axes.items():  # each grid point must itself be a valid config
     for value in values:
       config.replace(**{name: value})
@@ -121,7 +146,6 @@ def sweep_plan(args: SweepArgs) -> tuple[TrainConfig, dict[str, tuple[float, ...
   check_count("--checkpoint-every", args.checkpoint_every, 0)
   if args.runs_per_group is not None:
     check_count("--runs-per-group", args.runs_per_group, 1)
-  return config, axes, seeds
 
 
 def sweep_out_dir(args: SweepArgs, config: TrainConfig) -> str:
@@ -139,12 +163,22 @@ class SweepPlan:
   out: str
 
 
+# What a --resume may change in a sweep: the flags that do not change what is computed.
+RESUME_MAY_CHANGE = "--progress-every, --checkpoint-every, --num-devices and --tensorboard may change"
+
+
 def validate_sweep(args: SweepArgs) -> SweepPlan:
   """The flags (`sweep_plan`), the output folder and (with --resume) the checkpoint, before any compile."""
-  from focops_jax.sweep import sweep_identity
   from focops_jax import checkpoint, logging_sinks
 
-  config, axes, seeds = sweep_plan(args)
+  if args.resume and args.force:
+    raise ValueError("--resume continues the sweep in --out, --force replaces it: pass one of them")
+  if args.resume:
+    config, axes, seeds, out, meta = _resume_plan(args)
+  else:
+    config, axes, seeds = sweep_plan(args)
+    out, meta = checkpoint.check_writable_dir(sweep_out_dir(args, config), "--out"), None
+    checkpoint.check_new_run(out, args.force)
   logging_sinks.options_from(args).check()
   if args.num_devices is not None:
     from focops_jax.sweep import runs_devices
@@ -153,15 +187,45 @@ def validate_sweep(args: SweepArgs) -> SweepPlan:
       runs_devices(args.num_devices)  # the sweep's own check, before any compile
     except ValueError as error:
       raise ValueError(f"--num-devices: {error}") from None
-  if args.resume and args.checkpoint_every == 0:
-    raise ValueError("--resume needs checkpoints to go on writing: --checkpoint-every must be > 0")
-  out = checkpoint.ensure_writable_dir(sweep_out_dir(args, config), "--out")
-  meta = checkpoint.check_run_folder(os.path.join(out, "checkpoints"), resume=args.resume,
-                                     expected=sweep_identity(config, axes, seeds))
   if meta is not None and args.runs_per_group is not None and args.runs_per_group != meta["runs_per_group"]:
     raise ValueError(f"--runs-per-group: the checkpointed sweep ran {meta['runs_per_group']} runs per group; "
                      f"resume it with that (or leave the flag out), not {args.runs_per_group}")
-  return SweepPlan(args=args, config=config, axes=axes, seeds=seeds, out=sweep_out_dir(args, config))
+  return SweepPlan(args=args, config=config, axes=axes, seeds=seeds, out=out)
+
+
+def _resume_plan(args: SweepArgs) -> tuple[TrainConfig, dict[str, tuple[float, ...]], tuple[int, ...], str,
+                                          dict[str, Any]]:
+  """--resume: the sweep's own config (its config.toml) and grid (its checkpoint's axes and seeds) with the
+  flags given on top, refused where they differ; then the checkpoint, checked against them."""
+  from focops_jax import checkpoint
+  from focops_jax.sweep import sweep_identity
+
+  if args.checkpoint_every == 0:
+    raise ValueError("--resume needs checkpoints to go on writing: --checkpoint-every must be > 0")
+  out = os.path.abspath(args.out or sweep_out_dir(args, sweep_plan(args)[0]))
+  if not os.path.isdir(out):
+    raise ValueError(f"--resume: {out} does not exist, so there is no sweep to resume (is --out the sweep's "
+                     "folder?)")
+  checkpoint.check_writable_dir(out, "--out")
+  config, differences = presets.resume_config(presets.run_config(out), env=args.env, preset=args.preset,
+                                              config_file=args.config, flags=_config_flags(args))
+  checkpoint_dir = os.path.join(out, "checkpoints")
+  meta = checkpoint.newest_meta(checkpoint_dir)
+  where = f"--resume: checkpoint {os.path.join(checkpoint_dir, str(meta['step']))}"
+  checkpoint.check_compatible(meta, {"kind": "sweep"}, where)  # a train run's checkpoint: said first
+  identity = meta.get("identity", {})
+  axes = {name: tuple(float(v) for v in values) for name, values in identity.get("axes", {}).items()}
+  for name, values in _given_axes(args, config.env).items():
+    if values != axes.get(name):
+      differences.append(f"axes.{name} {list(axes[name]) if name in axes else '(not swept)'} -> {list(values)}")
+  seeds, given_seeds = tuple(int(s) for s in identity.get("seeds", ())), _given_seeds(args)
+  if given_seeds is not None and given_seeds != seeds:
+    differences.append(f"seeds {list(seeds)} -> {list(given_seeds)}")
+  if differences:
+    raise presets.refuse_resume(out, differences, RESUME_MAY_CHANGE)
+  _check_grid(args, config, axes)
+  checkpoint.check_compatible(meta, sweep_identity(config, axes, seeds), where)
+  return config, axes, seeds, out, meta
 
 
 def sweep(plan: SweepPlan) -> int:
@@ -169,6 +233,10 @@ def sweep(plan: SweepPlan) -> int:
   from focops_jax import logging_sinks, provenance
 
   args, config, axes, seeds, out = plan.args, plan.config, plan.axes, plan.seeds, plan.out
+  if args.force:
+    from focops_jax import checkpoint
+
+    checkpoint.clear_run(out)
   provenance.record_run(out, config, "sweep", args)
   try:
     result = run_sweep(config, axes, seeds, out_dir=out, progress_every=args.progress_every,

@@ -59,7 +59,10 @@ class TrainArgs:
   """Save a checkpoint (whole training state + metrics so far) at least every N iterations and at the end,
   under <out>/checkpoints; 0 = never."""
   resume: bool = False
-  """Continue the run in --out from its newest complete checkpoint (same settings as the run's own)."""
+  """Continue the run in --out from its newest complete checkpoint, with the run's own settings (its
+  config.toml); --total-samples may grow to extend it, other settings given must be the run's."""
+  force: bool = False
+  """Start a new run in --out even where one is already there: that run's files are deleted first."""
   plot: bool = True
   """Write curves.png (return and cost vs samples, threshold drawn)."""
   tensorboard: bool = False
@@ -92,6 +95,15 @@ class TrainPlan:
   run_dir: str
   checkpoint_dir: str
   resume_meta: dict[str, Any] | None  # the newest checkpoint's meta when resuming
+  extended_from: int | None = None    # the iterations the resumed run was set to, where --total-samples grew
+
+
+# What a --resume may change in a train run: the sample budget, upward (the run is extended), and the flags
+# outside TrainConfig (chunking, checkpoints, plots, logging), which do not change what is computed.
+EXTENDABLE = ("total_samples",)
+RESUME_MAY_CHANGE = ("only --total-samples may grow (to extend the run; the learning rates then anneal to 0 at "
+                     "the new end), and --progress-every, --checkpoint-every, --plot and the logging flags may "
+                     "change")
 
 
 def train_identity(config: TrainConfig) -> dict[str, Any]:
@@ -105,17 +117,47 @@ def train_plan(args: TrainArgs) -> TrainPlan:
   """Validate every flag, the run folder and (with --resume) the checkpoint, before anything compiles."""
   from focops_jax import checkpoint, logging_sinks
 
-  config = config_from_args(args)
   check_count("--progress-every", args.progress_every, 1)
   check_count("--checkpoint-every", args.checkpoint_every, 0)
   logging_sinks.options_from(args).check()
   if args.resume and args.checkpoint_every == 0:
     raise ValueError("--resume needs checkpoints to go on writing: --checkpoint-every must be > 0")
-  run_dir = args.out or os.path.join("runs", f"{config.env}-{config.algo}-seed{config.seed}")
-  run_dir = checkpoint.ensure_writable_dir(run_dir, "--out")
+  if args.resume and args.force:
+    raise ValueError("--resume continues the run in --out, --force replaces it: pass one of them")
+  if args.resume:
+    return _resume_plan(args)
+  config = config_from_args(args)
+  run_dir = checkpoint.check_writable_dir(args.out or _default_out(config), "--out")
+  checkpoint.check_new_run(run_dir, args.force)
+  return TrainPlan(args=args, config=config, run_dir=run_dir, checkpoint_dir=os.path.join(run_dir, "checkpoints"),
+                   resume_meta=None)
+
+
+def _default_out(config: TrainConfig) -> str:
+  return os.path.join("runs", f"{config.env}-{config.algo}-seed{config.seed}")
+
+
+def _resume_plan(args: TrainArgs) -> TrainPlan:
+  """--resume: the run's own config with the flags given on top, refused where they change more than
+  `RESUME_MAY_CHANGE` allows; then its newest checkpoint, checked against that config."""
+  from focops_jax import checkpoint
+
+  run_dir = os.path.abspath(args.out or _default_out(config_from_args(args)))
+  if not os.path.isdir(run_dir):
+    raise ValueError(f"--resume: {run_dir} does not exist, so there is no run to resume (is --out the run's "
+                     "folder?)")
+  checkpoint.check_writable_dir(run_dir, "--out")
+  config, differences = presets.resume_config(
+      presets.run_config(run_dir), env=args.env, preset=args.preset, config_file=args.config,
+      flags=dataclasses.asdict(args.overrides), may_grow=EXTENDABLE)
+  if differences:
+    raise presets.refuse_resume(run_dir, differences, RESUME_MAY_CHANGE)
   checkpoint_dir = os.path.join(run_dir, "checkpoints")
-  meta = checkpoint.check_run_folder(checkpoint_dir, resume=args.resume, expected=train_identity(config))
-  return TrainPlan(args=args, config=config, run_dir=run_dir, checkpoint_dir=checkpoint_dir, resume_meta=meta)
+  meta = checkpoint.check_run_folder(checkpoint_dir, resume=True, expected=train_identity(config),
+                                     may_grow=EXTENDABLE)
+  before = config.replace(total_samples=int(meta["identity"]["config"]["total_samples"]))
+  return TrainPlan(args=args, config=config, run_dir=run_dir, checkpoint_dir=checkpoint_dir, resume_meta=meta,
+                   extended_from=before.num_iterations if before.num_iterations < config.num_iterations else None)
 
 
 def _last_100_mean(metrics: dict[str, Any], key: str) -> float:
@@ -133,6 +175,8 @@ def train(plan: TrainPlan) -> int:
   from focops_jax.train import make_train, nonfinite_quantities
 
   args, config, run_dir = plan.args, plan.config, plan.run_dir
+  if args.force:
+    checkpoint.clear_run(run_dir)
   trainer = make_train(config)
   hparams = trainer.hparams()
   env = trainer.env
@@ -149,11 +193,13 @@ def train(plan: TrainPlan) -> int:
   done = 0
   if plan.resume_meta is not None:
     restored = run.restore(jax.eval_shape(trainer.init, None, hparams),
-                           log=lambda line: print(line, file=sys.stderr, flush=True))
+                           log=lambda line: print(line, file=sys.stderr, flush=True), may_grow=EXTENDABLE)
     state, done = restored.state, int(restored.meta["iteration"])
     history.append(restored.history)
     _warn_if_versions_differ(restored.meta)
-    print(f"resuming {run_dir} from its checkpoint at iteration {done} of {total}", flush=True)
+    extended = "" if plan.extended_from is None else f", extended from {plan.extended_from} iterations" + (
+        f" (the learning rates follow the anneal of a run of {total} iterations from here)" if config.anneal_lr else "")
+    print(f"resuming {run_dir} from its checkpoint at iteration {done} of {total}{extended}", flush=True)
   else:
     state = trainer.init(None, hparams)  # key from hparams.seed
   chunk = runner.chunk_size(total, args.progress_every, args.checkpoint_every, done)
@@ -198,7 +244,8 @@ def train(plan: TrainPlan) -> int:
   if segment.end == "stopped":
     sinks.close(interrupt.EXIT_STOPPED)
     where = (f"checkpoint {os.path.join(plan.checkpoint_dir, str(segment.done))}; --resume continues from it"
-             if run.checkpoints is not None else "no checkpoint (--checkpoint-every 0): a rerun starts over")
+             if run.checkpoints is not None else "no checkpoint (--checkpoint-every 0): a rerun with --force "
+             "starts over")
     run.close()
     print(f"focops train: stopped on a signal at iteration {segment.done} of {total}: {run_dir}/metrics.csv "
           f"holds the iterations so far; {where}", file=sys.stderr, flush=True)

@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from focops_jax import checkpoint, cli, envs, probe_envs
+from focops_jax import checkpoint, cli, envs, presets, probe_envs
 from focops_jax.config import TrainConfig
 from focops_jax.train import NONFINITE_QUANTITIES, make_train, nonfinite_quantities
 
@@ -199,13 +199,15 @@ def test_train_command_reports_a_nonfinite_run_and_keeps_the_last_good_checkpoin
 # ---- bad inputs: each fails before any compile, naming the field and what is allowed ----
 
 def _checkpointed_run(tmp_path):
-  """A run folder with a checkpoint, as `focops train --num-envs 2 ...` would leave (written directly)."""
+  """A run folder with its config.toml and a checkpoint, as `focops train --num-envs 2 ...` would leave
+  (written directly)."""
   config = cli.config_from_args(cli.TrainArgs(env="probe-speed", overrides=cli.TrainOverrides(
       num_envs=2, unroll_length=16, minibatch_size=16, num_epochs=2, total_samples=32 * 4)))
   checkpoints = checkpoint.Checkpointer(str(tmp_path / "run" / "checkpoints"))
   checkpoints.save(2, {"x": jnp.zeros(2)}, {}, {"kind": "train", "identity": cli.train_identity(config),
                                                 "iteration": 2})
   checkpoints.close()
+  (tmp_path / "run" / presets.RUN_CONFIG_FILE).write_text(presets.dump_toml(config, "paper"))
   return str(tmp_path / "run")
 
 
@@ -225,18 +227,18 @@ BASE = ["train", "--env", "probe-speed", *TINY_FLAGS, "--total-samples", str(32 
     ("resume without checkpoints", BASE + ["--resume", "--checkpoint-every", "0"], "--checkpoint-every must be > 0"),
     ("out is a file", BASE + ["--out", "{file}"], "--out: {file} exists and is not a folder"),
     ("out under a file", BASE + ["--out", "{file}/sub"], "--out: cannot write to {file}/sub"),
-    ("resume an empty folder", BASE + ["--out", "{empty}", "--resume"], "--resume: {empty}/checkpoints holds no "
-     "complete checkpoint"),
+    ("resume a missing folder", BASE + ["--out", "{empty}", "--resume"], "--resume: {empty} does not exist"),
     ("resume another config", BASE + ["--out", "{run}", "--resume", "--lam", "2"],
-     "config.lam: checkpoint 1.5, this run 2.0"),
-    ("overwrite a checkpointed run", BASE + ["--out", "{run}"], "already holds a run with checkpoints (newest: "
-     "step 2); pass --resume"),
+     "--resume: {run} was run with other settings than given here: lam 1.5 -> 2.0. Leave these out"),
+    ("overwrite a checkpointed run", BASE + ["--out", "{run}"], "--out: {run} already holds a run (config.toml, "
+     "checkpoints); pass --resume to continue it, --force to replace it"),
+    ("resume and force", BASE + ["--out", "{run}", "--resume", "--force"], "pass one of them"),
     ("sweep list", ["sweep", "--env", "probe-speed", "--lam", "0,-1"], "--lam: '0' must be > 0"),
     ("sweep number", ["sweep", "--env", "probe-speed", "--nu-max", "abc"], "--nu-max: 'abc' is not a number"),
     ("sweep group size", ["sweep", "--env", "probe-speed", "--runs-per-group", "0"], "--runs-per-group: expected"),
     ("sweep progress", ["sweep", "--env", "probe-speed", "--progress-every", "-1"], "--progress-every: expected"),
-    ("sweep resume empty", ["sweep", "--env", "probe-speed", "--out", "{empty}", "--resume"],
-     "--resume: {empty}/checkpoints holds no complete checkpoint"),
+    ("sweep resume missing", ["sweep", "--env", "probe-speed", "--out", "{empty}", "--resume"],
+     "--resume: {empty} does not exist"),
     ("sweep resume a train run", ["sweep", "--env", "probe-speed", "--out", "{run}", "--resume"],
      "this is a 'train' checkpoint, not a 'sweep' one"),
 ])
@@ -250,6 +252,7 @@ def test_bad_input_fails_early_with_the_field_named(case, argv, message, tmp_pat
   err = capsys.readouterr().err
   assert message.format(**paths) in err, err
   assert "Traceback" not in err
+  assert not os.path.exists(paths["empty"])  # a refused command creates nothing
 
 
 def test_a_flag_of_the_wrong_type_is_named_by_the_parser(capsys):
@@ -269,13 +272,18 @@ def test_a_sweep_resume_with_another_grid_lists_the_differences(tmp_path, capsys
   checkpoints.save(1, {"x": jnp.zeros(1)}, {}, {"kind": "sweep", "identity": sweep_identity(config, axes, seeds),
                                                 "runs_per_group": 4, "group": 0, "group_iterations": 1})
   checkpoints.close()
-  argv = ["sweep", "--env", "probe-speed", "--lam", "0.5,2", "--seeds", "3", "--samples", "128", "--num-envs", "2",
+  (tmp_path / presets.RUN_CONFIG_FILE).write_text(presets.dump_toml(config, "paper"))
+  argv = ["sweep", "--env", "probe-speed", "--lam", "0.5,2", "--seeds", "3", "--samples", "256", "--num-envs", "2",
           "--unroll-length", "16", "--minibatch-size", "16", "--out", str(tmp_path), "--resume"]
   assert cli.main(argv) == cli.EXIT_BAD_INPUT
   err = capsys.readouterr().err
-  assert "axes.lam: checkpoint [0.5, 1.0], this run [0.5, 2.0]" in err and "seeds: checkpoint [0, 1]" in err
-  argv[argv.index("--lam") + 1], argv[argv.index("--seeds") + 1] = "0.5,1", "2"
+  assert "total_samples 128 -> 256" in err and "axes.lam [0.5, 1.0] -> [0.5, 2.0]" in err, err
+  assert "seeds [0, 1] -> [0, 1, 2]" in err and "--progress-every, --checkpoint-every" in err
+  argv[argv.index("--lam") + 1], argv[argv.index("--seeds") + 1], argv[argv.index("--samples") + 1] = "0.5,1", "2", "128"
   assert cli.main(argv + ["--runs-per-group", "2"]) == cli.EXIT_BAD_INPUT
+  assert "--runs-per-group: the checkpointed sweep ran 4 runs per group" in capsys.readouterr().err
+  # --resume alone reads the sweep's own config and grid: it gets as far as the group size.
+  assert cli.main(["sweep", "--out", str(tmp_path), "--resume", "--runs-per-group", "2"]) == cli.EXIT_BAD_INPUT
   assert "--runs-per-group: the checkpointed sweep ran 4 runs per group" in capsys.readouterr().err
 
 
