@@ -27,7 +27,7 @@ import os
 import shutil
 import tempfile
 import time
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 import jax
 import numpy as np
@@ -368,19 +368,24 @@ def check_new_run(folder: str, force: bool, flag: str = "--out") -> None:
   found = run_files(folder)
   if found and not force:
     raise ValueError(f"{flag}: {folder} already holds a run ({', '.join(found)}); pass --resume to continue it, "
-                     f"--force to replace it (its files are deleted first), or choose another {flag}")
+                     f"--force to start anew (its files are moved to superseded-<time>/ there), or choose another {flag}")
 
 
-def clear_run(folder: str) -> None:
-  """Delete the earlier run's `RUN_FILES` from `folder` (--force): a new run's files are never mixed with an
-  old run's (its checkpoints taken for the new run's, its params.npz read with the new config). Other files
-  stay."""
-  for name in run_files(folder):
-    path = os.path.join(folder, name)
-    if os.path.isdir(path) and not os.path.islink(path):
-      shutil.rmtree(path)
-    else:
-      os.unlink(path)
+def set_aside_run(folder: str, log: Callable[[str], None]) -> str | None:
+  """Move the earlier run's `RUN_FILES` in `folder` to `folder/superseded-<time>/` (--force): a new run's
+  files are never mixed with an old run's (its checkpoints taken for the new run's, its params.npz read with
+  the new config), and nothing is deleted. Other files stay. Returns the folder they went to (None: none)."""
+  found = run_files(folder)
+  if not found:
+    return None
+  target = os.path.join(folder, time.strftime("superseded-%Y%m%d-%H%M%S"))
+  while os.path.exists(target):  # two in one second
+    target += "-1"
+  os.makedirs(target)
+  for name in found:
+    shutil.move(os.path.join(folder, name), os.path.join(target, name))
+  log(f"--force: the earlier run's files in {folder} are moved to {target}")
+  return target
 
 
 def check_writable_dir(path: str, flag: str) -> str:

@@ -74,7 +74,8 @@ class SweepArgs:
   """Continue the sweep in --out from its newest complete checkpoint, with its own settings (its config.toml
   and its checkpoint's grid); settings given must be the sweep's."""
   force: bool = False
-  """Start a new sweep in --out even where a run or sweep is already there: its files are deleted first."""
+  """Start a new sweep in --out even where a run or sweep is already there: its files are moved to
+  <out>/superseded-<time>/ first."""
   out: Optional[str] = None
   """Output folder (default runs/sweep-<env>-<algo>)."""
   tensorboard: bool = False
@@ -236,7 +237,7 @@ def sweep(plan: SweepPlan) -> int:
   if args.force:
     from focops_jax import checkpoint
 
-    checkpoint.clear_run(out)
+    checkpoint.set_aside_run(out, log=lambda line: print(f"focops sweep: {line}", file=sys.stderr, flush=True))
   provenance.record_run(out, config, "sweep", args)
   try:
     result = run_sweep(config, axes, seeds, out_dir=out, progress_every=args.progress_every,

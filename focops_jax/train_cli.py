@@ -62,7 +62,8 @@ class TrainArgs:
   """Continue the run in --out from its newest complete checkpoint, with the run's own settings (its
   config.toml); --total-samples may grow to extend it, other settings given must be the run's."""
   force: bool = False
-  """Start a new run in --out even where one is already there: that run's files are deleted first."""
+  """Start a new run in --out even where one is already there: that run's files are moved to
+  <out>/superseded-<time>/ first."""
   plot: bool = True
   """Write curves.png (return and cost vs samples, threshold drawn)."""
   tensorboard: bool = False
@@ -176,7 +177,7 @@ def train(plan: TrainPlan) -> int:
 
   args, config, run_dir = plan.args, plan.config, plan.run_dir
   if args.force:
-    checkpoint.clear_run(run_dir)
+    checkpoint.set_aside_run(run_dir, log=lambda line: print(f"focops train: {line}", file=sys.stderr, flush=True))
   trainer = make_train(config)
   hparams = trainer.hparams()
   env = trainer.env

@@ -91,9 +91,12 @@ def test_a_new_run_over_a_finished_one_is_refused_unless_forced(finished_run, tm
   assert _snapshot(run) == files  # nothing written over
   (run / "notes.txt").write_text("mine")
   assert cli.main(argv + ["--force"]) == 0
+  assert "--force: the earlier run's files" in capsys.readouterr().err
   assert [int(r["iteration"]) for r in _rows(run)] == [1, 2]
-  assert not (run / "checkpoints").exists()  # the old run's checkpoints went with it: none is taken for this run's
+  assert not (run / "checkpoints").exists()  # the old run's went with it: none is taken for this run's
   assert (run / "notes.txt").read_text() == "mine"  # files that are not a run's stay
+  [earlier] = run.glob("superseded-*")  # set aside, not deleted
+  assert _snapshot(earlier) == files
 
 
 def test_a_refused_command_creates_no_folder(finished_run, tmp_path, capsys):
