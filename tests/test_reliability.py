@@ -231,7 +231,7 @@ BASE = ["train", "--env", "probe-speed", *TINY_FLAGS, "--total-samples", str(32 
     ("resume another config", BASE + ["--out", "{run}", "--resume", "--lam", "2"],
      "--resume: {run} was run with other settings than given here: lam 1.5 -> 2.0. Leave these out"),
     ("overwrite a checkpointed run", BASE + ["--out", "{run}"], "--out: {run} already holds a run (config.toml, "
-     "checkpoints); pass --resume to continue it, --force to replace it"),
+     "checkpoints); pass --resume to continue it, --force to start anew"),
     ("resume and force", BASE + ["--out", "{run}", "--resume", "--force"], "pass one of them"),
     ("sweep list", ["sweep", "--env", "probe-speed", "--lam", "0,-1"], "--lam: '0' must be > 0"),
     ("sweep number", ["sweep", "--env", "probe-speed", "--nu-max", "abc"], "--nu-max: 'abc' is not a number"),
