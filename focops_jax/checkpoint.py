@@ -368,7 +368,8 @@ def check_new_run(folder: str, force: bool, flag: str = "--out") -> None:
   found = run_files(folder)
   if found and not force:
     raise ValueError(f"{flag}: {folder} already holds a run ({', '.join(found)}); pass --resume to continue it, "
-                     f"--force to start anew (its files are moved to superseded-<time>/ there), or choose another {flag}")
+                     f"--force to start anew (its files are moved to superseded-<time>/ there), or choose another "
+                     f"{flag}")
 
 
 def set_aside_run(folder: str, log: Callable[[str], None]) -> str | None:

@@ -279,7 +279,8 @@ def test_a_sweep_resume_with_another_grid_lists_the_differences(tmp_path, capsys
   err = capsys.readouterr().err
   assert "total_samples 128 -> 256" in err and "axes.lam [0.5, 1.0] -> [0.5, 2.0]" in err, err
   assert "seeds [0, 1] -> [0, 1, 2]" in err and "--progress-every, --checkpoint-every" in err
-  argv[argv.index("--lam") + 1], argv[argv.index("--seeds") + 1], argv[argv.index("--samples") + 1] = "0.5,1", "2", "128"
+  for flag, value in (("--lam", "0.5,1"), ("--seeds", "2"), ("--samples", "128")):
+    argv[argv.index(flag) + 1] = value
   assert cli.main(argv + ["--runs-per-group", "2"]) == cli.EXIT_BAD_INPUT
   assert "--runs-per-group: the checkpointed sweep ran 4 runs per group" in capsys.readouterr().err
   # --resume alone reads the sweep's own config and grid: it gets as far as the group size.
