@@ -87,9 +87,9 @@ class SweepArgs:
 
 def sweep_plan(args: SweepArgs) -> tuple[TrainConfig, dict[str, tuple[float, ...]], tuple[int, ...]]:
   """Validate every flag (messages name the flag) and build the config, the axes and the seeds."""
+  axes = _given_axes(args, presets.chosen_env(args.env, args.config))  # first: parsed before JAX is imported
   given = _config_flags(args)
   config = presets.resolve(env=args.env, preset=args.preset, config_file=args.config, flags=given).config
-  axes = _given_axes(args, config.env)
   _check_grid(args, config, axes)
   for line in presets.warnings_for(config, [*axes, *(k for k, v in given.items() if v is not None)]):
     flags.warn("focops sweep", line)

@@ -154,22 +154,24 @@ def train_identity(config: TrainConfig) -> dict[str, Any]:
 
 def train_plan(args: TrainArgs) -> TrainPlan:
   """Validate every flag, the run folder and (with --resume) the checkpoint, before anything compiles."""
-  config = config_from_args(args)  # first: a bad value is refused before the imports below load JAX
+  check_count("--progress-every", args.progress_every, 1)
+  check_count("--checkpoint-every", args.checkpoint_every, 0)
+  if args.resume and args.checkpoint_every == 0:
+    raise ValueError("--resume needs checkpoints to go on writing: --checkpoint-every must be > 0")
+  if args.resume and args.force:
+    raise ValueError("--resume continues the run in --out, --force replaces it: pass one of them")
+  # A new run's config from the flags first: a bad value is refused before the imports below load JAX. A
+  # resumed run's config is its own (config.toml) with the flags on top.
+  plan = _resume_plan(args) if args.resume else None
+  config = plan.config if plan is not None else config_from_args(args)
   given = [name for name, value in dataclasses.asdict(args.overrides).items() if value is not None]
   for line in presets.warnings_for(config, given):
     flags.warn("focops train", line)
   from focops_jax import checkpoint, logging_sinks
 
-  check_count("--progress-every", args.progress_every, 1)
-  check_count("--checkpoint-every", args.checkpoint_every, 0)
   logging_sinks.options_from(args).check()
-  if args.resume and args.checkpoint_every == 0:
-    raise ValueError("--resume needs checkpoints to go on writing: --checkpoint-every must be > 0")
-  if args.resume and args.force:
-    raise ValueError("--resume continues the run in --out, --force replaces it: pass one of them")
-  if args.resume:
-    return _resume_plan(args)
-  config = config_from_args(args)
+  if plan is not None:
+    return plan
   run_dir = checkpoint.check_writable_dir(args.out or _default_out(config), "--out")
   checkpoint.check_new_run(run_dir, args.force)
   return TrainPlan(args=args, config=config, run_dir=run_dir, checkpoint_dir=os.path.join(run_dir, "checkpoints"),
