@@ -46,10 +46,9 @@ def main(argv: list[str] | None = None) -> int:
     registered = plugins.commands(COMMANDS)
     if argv[0] in registered:
       return plugins.run(registered[argv[0]], argv[1:])
-    import difflib
+    from focops_jax.field_rules import did_you_mean
 
-    close = difflib.get_close_matches(argv[0], [*COMMANDS, *registered], n=1)
-    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    hint = did_you_mean(argv[0], [*COMMANDS, *registered])
     print(f"focops: error: unknown command {argv[0]!r}{hint}\n\n{usage(registered)}", file=sys.stderr)
     return EXIT_BAD_INPUT
   name = argv[0]

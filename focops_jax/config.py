@@ -202,9 +202,13 @@ class TrainConfig:
   seed: int = _traced(0, SEED, "Random seed of the run (init, env resets, minibatch order).")
 
   def __post_init__(self):
+    check(isinstance(self.env, str), "env", "must be a str", self.env)
+    from focops_jax import env_names
+
+    if self.env not in env_names.known():  # before the task registry's imports (JAX, MuJoCo): a typo is quick
+      raise ValueError(unknown_name("env", self.env, env_names.known()))
     from focops_jax import algos, envs  # lazily: envs imports the task registry
 
-    check(isinstance(self.env, str), "env", "must be a str", self.env)
     if not envs.is_known(self.env):
       raise ValueError(unknown_name("env", self.env, envs.env_names()))
     object.__setattr__(self, "algo", algos.canonical_name(self.algo))  # frozen: the alias resolved once, here

@@ -11,8 +11,10 @@ from typing import Any, Callable
 
 import envs_mjx
 
+from focops_jax import env_names
+
 # name -> factory(**overrides) returning a wrapped env: the probe envs and any registered at run time.
-_EXTRA_ENVS: dict[str, Callable[..., Any]] = {}
+_EXTRA_ENVS: dict[str, Callable[..., Any]] = env_names.EXTRA
 
 REQUIRED_ENV_ATTRS = ("cost_threshold", "cost_discount", "threshold_is_discounted", "observation_size",
                       "action_size")

@@ -61,9 +61,17 @@ def check(ok: bool, field: str, requirement: str, value: Any) -> None:
     raise ValueError(f"TrainConfig.{field} {requirement}, got {value!r}")
 
 
+def did_you_mean(name: str, known) -> str:
+  """The hint ` (did you mean 'x'?)` for the known name x closest to `name` (case and '-' vs '_' ignored), or "".
+  (envs_mjx has the same for its own lookups: it imports nothing of focops_jax.)"""
+  import difflib
+
+  normal = {k.lower().replace("-", "_"): k for k in known}
+  close = difflib.get_close_matches(str(name).lower().replace("-", "_"), list(normal), n=1)
+  return f" (did you mean {normal[close[0]]!r}?)" if close else ""
+
+
 def unknown_name(field: str, name: str, known) -> str:
   """The error for an unknown env or algo name, with the closest known one (case and hyphen/underscore slips)."""
-  import envs_mjx  # lazily: importing the config stays free of MuJoCo
-
   known = list(known)
-  return f"TrainConfig.{field}: unknown {field} {name!r}{envs_mjx.did_you_mean(name, known)}; known: {', '.join(known)}"
+  return f"TrainConfig.{field}: unknown {field} {name!r}{did_you_mean(name, known)}; known: {', '.join(known)}"

@@ -63,9 +63,9 @@ class Resolved:
 
 def check_preset(name: str, where: str = "--preset") -> Preset:
   if name not in PRESETS:
-    import envs_mjx  # lazily: the hint's helper lives there, and importing the presets stays free of MuJoCo
+    from focops_jax.field_rules import did_you_mean
 
-    raise ValueError(f"{where}: unknown preset {name!r}{envs_mjx.did_you_mean(name, PRESET_NAMES)}; "
+    raise ValueError(f"{where}: unknown preset {name!r}{did_you_mean(name, PRESET_NAMES)}; "
                      f"known: {', '.join(PRESET_NAMES)}")
   return PRESETS[name]
 

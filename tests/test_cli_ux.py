@@ -145,9 +145,19 @@ def test_no_warp_notice_or_brax_warning_when_a_task_is_built():
 
 @pytest.mark.parametrize("argv", [["train", "--lam", "-1"], ["train", "--lam", "abc"],
                                   ["train", "--env", "probe-speed", "--total-samples", "0"],
-                                  ["sweep", "--lam", "0,-1"], ["sweep", "--nu-max", "abc"]])
+                                  ["sweep", "--lam", "0,-1"], ["sweep", "--nu-max", "abc"],
+                                  ["train", "--env", "hoper-speed"], ["sweep", "--env", "ant_sped"]])
 def test_argument_errors_come_back_before_jax_is_imported(argv):
   done = _python(f"import sys\nfrom focops_jax import cli\ncode = cli.main({argv!r})\n"
                  "print(code, sorted(m for m in ('jax', 'mujoco', 'brax') if m in sys.modules))")
   assert done.stdout == "2 []\n", done.stdout + done.stderr[-2000:]
   assert done.stderr.count("\n") == 1 and "error" in done.stderr
+
+
+def test_the_env_names_known_without_imports_are_the_registrys():
+  import envs_mjx
+  from focops_jax import env_names, envs, probe_envs
+
+  assert env_names.MJX_TASKS == envs_mjx.names()
+  assert env_names.PROBES == tuple(sorted(probe_envs.PROBES))
+  assert set(env_names.known()) == set(envs.env_names())
