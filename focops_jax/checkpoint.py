@@ -175,10 +175,18 @@ class Checkpointer:
       raise NoCheckpoint(f"{self.directory}: no such folder, so no checkpoint to resume from")
     # cleanup_tmp_directories: a save killed half-way leaves `<step>.orbax-checkpoint-tmp`; drop it (it is
     # never taken for a checkpoint, and a later save of that step would trip over it).
+    # In a job of several processes (focops_jax/multihost.py) only process 0 has a Checkpointer, of plain
+    # host arrays: orbax is told so (no barriers with the others), and cannot then create the folder itself.
+    local = {}
+    if jax.distributed.is_initialized() and jax.process_count() > 1:
+      me = jax.process_index()
+      local["multiprocessing_options"] = ocp.options.MultiprocessingOptions(primary_host=me, active_processes={me})
+      if not read_only:
+        os.makedirs(self.directory, exist_ok=True)
     with _quiet_absl():  # read-only mode logs a warning per option it overrides
       options = ocp.CheckpointManagerOptions(
-          max_to_keep=max_to_keep, create=not read_only, read_only=read_only,
-          cleanup_tmp_directories=not read_only, enable_async_checkpointing=False)
+          max_to_keep=max_to_keep, create=not read_only and not local, read_only=read_only,
+          cleanup_tmp_directories=not read_only, enable_async_checkpointing=False, **local)
       self._manager = ocp.CheckpointManager(self.directory, options=options, item_names=ITEMS)
 
   def steps(self) -> list[int]:

@@ -71,10 +71,17 @@ class Run:
   resumed), how often it saves, and its clock, started at construction."""
 
   def __init__(self, checkpoints: checkpoint.Checkpointer | None, identity: Mapping[str, Any],
-               checkpoint_every: int):
+               checkpoint_every: int, *, to_host: Callable[[Any], Any] | None = None,
+               stop_requested: Callable[[], bool] = interrupt.requested, writer: bool = True):
+    """Several processes (focops_jax/multihost.py): every one drives the same chunks and comes to every
+    save, where `to_host` (a collective) makes the state whole; the `writer` (process 0) alone has
+    `checkpoints` and writes. `stop_requested` is asked after each chunk (by all of them at once)."""
     self.checkpoints = checkpoints if checkpoint_every > 0 else None
     self.identity = dict(identity)
     self.checkpoint_every = checkpoint_every
+    self.to_host, self.stop_requested = to_host, stop_requested
+    self.saving = checkpoint_every > 0 and (self.checkpoints is not None or not writer)
+    self.last_saved_step: int | None = None
     self.t0 = time.perf_counter()
     # Seconds of the earlier processes up to the checkpoint resumed from (time a killed process spent past
     # its last checkpoint is redone here, so not counted); None: a checkpoint from before it was recorded.
@@ -110,9 +117,9 @@ class Run:
       current = outputs.concat_metrics(chunks, axis)
       if on_chunk(Chunk(state=state, metrics=metrics, history=current, start=start, done=done, saved=saved)) is False:
         return Segment(state=state, history=current, done=done, end="halted", saved=saved)
-      stopping = interrupt.requested() and not (final and done >= total)
+      stopping = self.stop_requested() and not (final and done >= total)
       due = checkpoint.checkpoint_due(done, saved, chunk, self.checkpoint_every, total)
-      if self.checkpoints is not None and (due or stopping):
+      if self.saving and (due or stopping):
         self.save(state, *snapshot(done, current))
         saved = done
       if stopping:
@@ -121,8 +128,12 @@ class Run:
     return Segment(state=state, history=current, done=done, end="finished", saved=saved)
 
   def save(self, state: Any, step: int, history: Mapping[str, Any], meta: Mapping[str, Any]) -> None:
-    self.checkpoints.save(step, state, history, {"kind": self.identity["kind"], "identity": self.identity,
-                                                 **meta, "elapsed_s": self.elapsed_s()})
+    if self.to_host is not None:
+      state = self.to_host(state)
+    if self.checkpoints is not None:
+      self.checkpoints.save(step, state, history, {"kind": self.identity["kind"], "identity": self.identity,
+                                                   **meta, "elapsed_s": self.elapsed_s()})
+    self.last_saved_step = step
 
   def close(self) -> None:
     if self.checkpoints is not None:

@@ -13,6 +13,13 @@ split over a 1-D mesh by `jax.shard_map`: every run stays on one device, each de
 the vmapped grid with no communication, and a group holds a multiple of the device count (padded).
 Checkpoints hold the gathered arrays, so a sweep resumes on another device count.
 
+As N processes of one job (several hosts; `focops_jax.multihost.initialize` first, docs/multihost.md) the
+mesh spans every process's devices: each process steps the runs on its own devices, the metrics are gathered
+after each chunk, and process 0 alone writes the folder (checkpoints of full arrays included), which is
+then exactly a one-process sweep's and resumes on any process count. A group whose runs the processes cannot
+split evenly (a resume on another process count) is padded with copies of its last run, dropped again.
+A process that died makes the next chunk's gather fail on the others: `multihost.PeerLost`.
+
 With `checkpoint_every` > 0 the group's state and every metric so far are checkpointed (orbax) under
 `<out_dir>/checkpoints` at least every that many iterations and after each group; `resume=True` continues
 from the newest complete one and ends with exactly the files of an uninterrupted sweep. A run whose
@@ -33,7 +40,7 @@ from typing import Any, Callable, Mapping, Sequence
 import jax
 import numpy as np
 
-from focops_jax import checkpoint, grid, interrupt, metadata, outputs, runner, saved_policy
+from focops_jax import checkpoint, grid, interrupt, metadata, multihost, outputs, runner, saved_policy
 from focops_jax.config import TRACED_FIELDS, TrainConfig, cost_statistic, gate_bound
 from focops_jax.saved_policy import load_run_policy  # noqa: F401  (also imported from here)
 from focops_jax.stats import last_episodes_mean  # noqa: F401  (also imported from here)
@@ -105,12 +112,27 @@ def fit_runs_per_group(compile_for: Callable[[int], Any], num_runs: int, memory_
 
 
 def runs_devices(num_devices: int | None) -> list[Any]:
-  """The first `num_devices` devices (default all) that a sweep spreads its runs over."""
+  """The first `num_devices` devices (default all) that a sweep spreads its runs over. Several processes:
+  `num_devices` counts all of theirs, the same number from each (process 0's first)."""
   available = jax.devices()
   count = len(available) if num_devices is None else num_devices
   if not 1 <= count <= len(available):
     raise ValueError(f"num_devices must be in [1, {len(available)}] (the devices JAX sees), got {num_devices}")
-  return available[:count]
+  by_process = _by_process(available)
+  if len(by_process) == 1:
+    return available[:count]
+  each = count // len(by_process)
+  if count % len(by_process) or any(len(local) < each for local in by_process.values()):
+    raise ValueError(f"num_devices must be a multiple of the {len(by_process)} processes, each with that many "
+                     f"devices (they have {sorted(len(v) for v in by_process.values())}), got {num_devices}")
+  return [d for local in by_process.values() for d in local[:each]]
+
+
+def _by_process(devices: Sequence[Any]) -> dict[int, list[Any]]:
+  by_process: dict[int, list[Any]] = {}
+  for device in devices:
+    by_process.setdefault(device.process_index, []).append(device)
+  return dict(sorted(by_process.items()))
 
 
 def mesh_for_group(devices: Sequence[Any], runs_per_group: int) -> jax.sharding.Mesh | None:
@@ -120,8 +142,33 @@ def mesh_for_group(devices: Sequence[Any], runs_per_group: int) -> jax.sharding.
   return None if count == 1 else jax.sharding.Mesh(np.array(devices[:count]), ("runs",))
 
 
+def group_layout(devices: Sequence[Any], runs_per_group: int) -> tuple[jax.sharding.Mesh | None, int]:
+  """The mesh a group runs on, and its lanes: the runs it is stepped as (`runs_per_group`, or more where
+  padded). One process: `mesh_for_group`. Several: the same number of devices from every process (all of
+  them must step), as many as divide the group; where the processes cannot split it evenly, the group is
+  padded to a multiple of their count, one device each."""
+  by_process = _by_process(devices)
+  if len(by_process) == 1:
+    return mesh_for_group(devices, runs_per_group), runs_per_group
+  processes, most = len(by_process), min(len(local) for local in by_process.values())
+  each = max((k for k in range(1, most + 1) if runs_per_group % (processes * k) == 0), default=None)
+  lanes = runs_per_group if each is not None else -(-runs_per_group // processes) * processes
+  chosen = [d for local in by_process.values() for d in local[:each or 1]]
+  return jax.sharding.Mesh(np.array(chosen), ("runs",)), lanes
+
+
+def _pad_runs(tree: Any, lanes: int) -> Any:
+  """Each leaf's runs axis padded to `lanes` with copies of its last run (typed keys too)."""
+  def pad(x):
+    runs = x.shape[0]
+    return x if runs == lanes else x[np.minimum(np.arange(lanes), runs - 1)]
+
+  return jax.tree.map(pad, tree)
+
+
 def device_memory_limit() -> int | None:
-  stats = jax.devices()[0].memory_stats() if jax.devices()[0].platform != "cpu" else None
+  device = jax.local_devices()[0]
+  stats = device.memory_stats() if device.platform != "cpu" else None
   return int(stats["bytes_limit"]) if stats and "bytes_limit" in stats else None
 
 
@@ -139,6 +186,9 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
   if resume and checkpoint_every == 0:
     raise ValueError("resume needs checkpoints to go on writing: checkpoint_every must be > 0")
   devices = runs_devices(num_devices)
+  writer = multihost.is_writer()  # process 0 (or the only one): the only one to touch out_dir
+  if not writer:
+    log = lambda line: None  # noqa: E731  (process 0 prints the job's progress)
   points = grid.cartesian(axes, list(seeds))
   if config.eta is None and "delta" in axes and "eta" not in axes:
     points = [{**p, "eta": gate_bound(config.eta, p["delta"])} for p in points]
@@ -146,13 +196,14 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
   checkpoints, resume_meta = None, None
   if checkpoint_every > 0:
     checkpoint_dir = os.path.join(out_dir, "checkpoints")
-    resume_meta = checkpoint.check_run_folder(checkpoint_dir, resume=resume, expected=identity, out_flag="out_dir")
+    resume_meta = multihost.agreed(lambda: checkpoint.check_run_folder(
+        checkpoint_dir, resume=resume, expected=identity, out_flag="out_dir"))
     if resume_meta is not None:
       if runs_per_group is not None and runs_per_group != resume_meta["runs_per_group"]:
         raise ValueError(f"runs_per_group: the checkpointed sweep ran {resume_meta['runs_per_group']} runs per "
                          f"group; resume it with that, not {runs_per_group}")
       runs_per_group = int(resume_meta["runs_per_group"])  # the same groups: the same vmapped programs
-    checkpoints = checkpoint.Checkpointer(checkpoint_dir)
+    checkpoints = checkpoint.Checkpointer(checkpoint_dir) if writer else None
   trainer = make_train(config)
   base = trainer.hparams()
   num_iterations = config.num_iterations
@@ -183,19 +234,29 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
   group_programs: dict[int, tuple] = {}
 
   def programs_for(runs: int):
-    group_mesh = mesh_for_group(devices, runs)
+    """(init, run, sharding, lanes) for groups of `runs` runs."""
+    group_mesh, lanes = group_layout(devices, runs)
     key = 1 if group_mesh is None else group_mesh.devices.size
     if key not in group_programs:
       group_programs[key] = programs(group_mesh)
-    return group_programs[key]
+    return (*group_programs[key], lanes)
 
   def compile_for(runs: int):
-    init_runs, run_runs, _ = programs_for(runs)
-    hp = grid.stack_hparams(base, points[:1] * runs)
+    init_runs, run_runs, _, lanes = programs_for(runs)
+    hp = grid.stack_hparams(base, points[:1] * lanes)
     state = jax.eval_shape(init_runs, hp)
     return run_runs.lower(state, hp).compile()
 
-  run = runner.Run(checkpoints, identity, checkpoint_every)
+  def trim(tree: Any) -> Any:
+    """The group's runs of a gathered tree (the padding lanes dropped)."""
+    return tree if lanes == runs_per_group else jax.tree.map(lambda x: x[:runs_per_group], tree)
+
+  several = multihost.active()
+  run = runner.Run(checkpoints, identity, checkpoint_every,
+                   to_host=(lambda state: trim(multihost.gather(state, "the gather of a checkpoint"))) if several
+                   else None,
+                   stop_requested=(lambda: multihost.any_process(interrupt.requested())) if several
+                   else interrupt.requested, writer=writer)
   if runs_per_group is None:
     # Whole multiples of the device count, so that every device gets the same number of runs.
     runs_per_group, program = fit_runs_per_group(compile_for, len(points), device_memory_limit(),
@@ -205,20 +266,31 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
       runs_per_group = max(1, min(runs_per_group, len(points)))
     program = compile_for(runs_per_group)
   compile_s = run.seconds()
-  init_runs, _, sharding = programs_for(runs_per_group)
-  place = (lambda tree: tree) if sharding is None else (lambda tree: jax.device_put(tree, sharding))
+  init_runs, _, sharding, lanes = programs_for(runs_per_group)
+  place = (lambda tree: tree) if sharding is None else (lambda tree: multihost.put(tree, sharding))
   group_devices = 1 if sharding is None else sharding.mesh.devices.size
+  num_processes = jax.process_count() if several else 1
   padded, num_real = grid.pad_to_multiple(points, runs_per_group)
   groups = grid.chunks(padded, runs_per_group)
   log(f"sweep {config.algo} on {config.env}: {num_real} runs ({len(groups)} group(s) of {runs_per_group}) x "
       f"{num_iterations} iterations x {config.batch_size} samples; device {metadata.device_name()}"
-      + (f" x {group_devices}" if group_devices > 1 else ""))
+      + (f" x {group_devices}" if group_devices > 1 else "")
+      + (f" over {num_processes} processes" if num_processes > 1 else "")
+      + (f" (each group stepped as {lanes} runs: padded to split over the processes)" if lanes > runs_per_group
+         else ""))
   cost_key = cost_statistic(trainer.env.threshold_is_discounted, "episode_")
 
   all_metrics: list[dict[str, np.ndarray]] = []   # finished groups
   start_group, restored_state, resumed_step = 0, None, None
   if resume_meta is not None:
-    restored = run.restore(jax.eval_shape(init_runs, grid.stack_hparams(base, groups[0])), log=log)
+    template = jax.eval_shape(jax.vmap(lambda hp: trainer.init(None, hp)), grid.stack_hparams(base, groups[0]))
+    if several:  # process 0 reads the checkpoint; every process gets it
+      step, leaves, history, meta = multihost.agreed(lambda: _portable_restore(run.restore(template, log=log)),
+                                                     "sharing the checkpoint process 0 restored")
+      restored = checkpoint.Restored(step=step, state=multihost.from_portable(leaves, template), history=history,
+                                     meta=meta)
+    else:
+      restored = run.restore(template, log=log)
     resumed_step, meta = restored.step, restored.meta
     group, group_iterations = int(meta["group"]), int(meta["group_iterations"])
     all_metrics = [restored.history[_group_key(g)] for g in range(group)]
@@ -226,15 +298,18 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
       all_metrics.append(restored.history[_group_key(group)])
       start_group = group + 1
     else:
-      start_group, restored_state = group, (restored.state, restored.history[_group_key(group)], group_iterations)
+      start_group, restored_state = group, (_pad_runs(restored.state, lanes), restored.history[_group_key(group)],
+                                            group_iterations)
     log(f"resuming from checkpoint step {resumed_step}: group {group + 1}/{len(groups)} at iteration "
         f"{group_iterations}/{num_iterations}")
   hparams = hparam_rows(base, points)
   reported: set[int] = set()
+  progress = {"group": start_group, "done": 0 if restored_state is None else restored_state[2]}
   pace = _Pace(total=len(groups) * num_iterations)
 
   def report(g: int, c: runner.Chunk) -> None:
     """Progress, newly failed runs, results.csv so far, and the group's policies once it is done."""
+    progress.update(group=g, done=c.done)
     # The summary's statistic (last 100 episodes so far), not the last chunk's: with long episodes a
     # chunk often ends none, and one episode is noise.
     episodes = np.asarray(c.history["episodes_finished"])
@@ -250,12 +325,16 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
         failure = find_failures([points[index]], c.history["nonfinite"][r:r + 1])[0]
         log(f"run {index} ({failure['label']}): non-finite {', '.join(failure['quantities'])} at iteration "
             f"{failure['iteration']}; frozen there, the other runs go on")
-    if out_dir is not None:  # finished groups in full, the current one up to this iteration
+    if out_dir is not None and writer:  # finished groups in full, the current one up to this iteration
       write_tidy_csv(os.path.join(out_dir, "results.csv"), config, points, hparams, all_metrics + [c.history])
     if out_dir is not None and c.done >= num_iterations:  # before the group's last checkpoint: a resume
       # past this group never comes back here. Each run's final policy, for evaluation (e.g. Table 4).
-      outputs.save_params(os.path.join(out_dir, POLICIES_DIR, f"{_group_key(g)}.npz"),
-                          jax.device_get(jax.vmap(trainer.policy_params)(c.state)))
+      if several:  # the gather is a collective: every process comes here
+        policies = trim(multihost.gather(jax.jit(jax.vmap(trainer.policy_params))(c.state), "the gather of policies"))
+      else:
+        policies = jax.device_get(jax.vmap(trainer.policy_params)(c.state))
+      if writer:
+        outputs.save_params(os.path.join(out_dir, POLICIES_DIR, f"{_group_key(g)}.npz"), policies)
 
   def snapshot(g: int, done: int, current: dict[str, np.ndarray]) -> tuple[int, dict[str, Any], dict[str, Any]]:
     """The checkpoint after `done` iterations of group `g`: every group's metrics so far."""
@@ -264,20 +343,39 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
         "runs_per_group": runs_per_group, "group": g, "group_iterations": done, "num_groups": len(groups),
         "iteration": done}
 
+  def step(state, hp):
+    """One chunk; its metrics gathered from every process (where a lost process is noticed) and trimmed."""
+    state, metrics = program(state, hp)
+    return state, (trim(multihost.gather(metrics)) if several else metrics)
+
+  checkpoint_dir = None if out_dir is None else os.path.join(out_dir, "checkpoints")
   for g in range(start_group, len(groups)):
-    hp = place(grid.stack_hparams(base, groups[g]))
+    hp = place(grid.stack_hparams(base, list(groups[g]) + list(groups[g][-1:]) * (lanes - runs_per_group)))
     if restored_state is not None and g == start_group:
       state, history, first = restored_state
       state, history = place(state), [history]  # gathered on the host in the checkpoint: spread over the devices
     else:
       state, history, first = init_runs(hp), [], 0
-    segment = run.drive(lambda s, hp=hp: program(s, hp), state, total=num_iterations, chunk=chunk,
-                        first=first, history=history, axis=1, final=g == len(groups) - 1,
-                        on_chunk=functools.partial(report, g), snapshot=functools.partial(snapshot, g))
+    try:
+      segment = run.drive(lambda s, hp=hp: step(s, hp), state, total=num_iterations, chunk=chunk,
+                          first=first, history=history, axis=1, final=g == len(groups) - 1,
+                          on_chunk=functools.partial(report, g), snapshot=functools.partial(snapshot, g))
+    except multihost.PeerLost as lost:
+      run.close()
+      saved = run.last_saved_step if run.last_saved_step is not None else resumed_step
+      newest = ("no checkpoint was written yet: a rerun starts over" if saved is None or not run.saving else
+                f"the newest complete checkpoint is step {saved} in {checkpoint_dir}" if writer else
+                f"process 0's newest checkpoint is step {saved} (or the one before, had it died writing it) in "
+                f"its {checkpoint_dir}")
+      raise multihost.PeerLost(
+          f"{lost}; stopped after group {progress['group'] + 1}/{len(groups)} iteration "
+          f"{progress['done']}/{num_iterations}; {newest}"
+          + ("; run the job again with --resume (on any number of processes) to continue from it"
+             if saved is not None and run.saving else "")) from lost
     if segment.end == "stopped":
       run.close()
-      resumable = (f"checkpoint step {g * num_iterations + segment.done} in {run.checkpoints.directory}; "
-                   "--resume continues" if run.checkpoints is not None
+      resumable = (f"checkpoint step {g * num_iterations + segment.done} in {checkpoint_dir}; "
+                   "--resume continues" if run.saving
                    else "no checkpoint (checkpoint_every 0): a rerun starts over")
       raise interrupt.Stopped(f"group {g + 1}/{len(groups)} iteration {segment.done}/{num_iterations} "
                               f"({out_dir}/results.csv holds the iterations so far; {resumable})")
@@ -288,7 +386,7 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
   result = SweepResult(points=points, hparams=hparams, metrics=metrics, wall_s=wall,
                        compile_s=compile_s, runs_per_group=runs_per_group, traces=traces["count"],
                        failures=find_failures(points, metrics["nonfinite"]), resumed_from_step=resumed_step)
-  if out_dir is not None:
+  if out_dir is not None and writer:
     write_tidy_csv(os.path.join(out_dir, "results.csv"), config, points, result.hparams, metrics)
     write_summary(os.path.join(out_dir, "summary.csv"), config, result.hparams, metrics, result.failures,
                   trainer.env.threshold_is_discounted)
@@ -296,7 +394,8 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
                trainer.env.threshold_is_discounted)
     outputs.write_json(os.path.join(out_dir, "sweep.json"), outputs.run_manifest(config, {
         "axes": {k: list(v) for k, v in axes.items()}, "seeds": list(seeds), "num_runs": num_real,
-        "runs_per_group": runs_per_group, "num_devices": group_devices, "wall_s": wall, "compile_s": compile_s,
+        "runs_per_group": runs_per_group, "num_devices": group_devices, "num_processes": num_processes,
+        "wall_s": wall, "compile_s": compile_s,
         "wall_s_all_segments": run.elapsed_s(wall),
         "total_samples_all_runs": int(num_real * num_iterations * config.batch_size),
         "resumed_from_step": resumed_step,
@@ -319,6 +418,11 @@ class _Pace:
     if step >= self.total or step <= first_step:
       return ""
     return f", about {(self.total - step) * (now - first_t) / (step - first_step):.0f} s left"
+
+
+def _portable_restore(restored: checkpoint.Restored) -> tuple[int, Any, dict[str, Any], dict[str, Any]]:
+  """A restored checkpoint as plain picklable data, for `multihost.agreed`."""
+  return restored.step, multihost.portable(restored.state), restored.history, restored.meta
 
 
 def _group_key(group: int) -> str:

@@ -79,6 +79,17 @@ class SweepArgs:
   """Output folder (default runs/sweep-<env>-<algo>)."""
   tensorboard: bool = False
   """At the end, write each run's curves as a TensorBoard run under <out>/tb/run-<i>-<point>."""
+  distributed: Optional[str] = None
+  """Run as one of several processes of a job (docs/multihost.md): env (the next three flags, else
+  FOCOPS_COORDINATOR / FOCOPS_NUM_PROCESSES / FOCOPS_PROCESS_ID, else torchrun's MASTER_ADDR:MASTER_PORT /
+  WORLD_SIZE / RANK) or auto (JAX's detection: SLURM srun, Open MPI); default off (one process), or
+  FOCOPS_DISTRIBUTED's."""
+  coordinator: Optional[str] = None
+  """HOST:PORT of process 0, where the job's processes meet (implies --distributed env)."""
+  num_processes: Optional[int] = None
+  """Processes in the job (implies --distributed env)."""
+  process_id: Optional[int] = None
+  """This process's index, 0 .. --num-processes - 1; process 0 writes the folder (implies --distributed env)."""
 
 
 def sweep_plan(args: SweepArgs) -> tuple[TrainConfig, dict[str, tuple[float, ...]], tuple[int, ...]]:
@@ -145,8 +156,11 @@ class SweepPlan:
 def validate_sweep(args: SweepArgs) -> SweepPlan:
   """The flags (`sweep_plan`), the output folder and (with --resume) the checkpoint, before any compile."""
   from focops_jax.sweep import sweep_identity
-  from focops_jax import checkpoint, logging_sinks
+  from focops_jax import checkpoint, logging_sinks, multihost
 
+  # Before anything touches a device: several processes see each other's devices only if they join first.
+  multihost.initialize(multihost.launch_from(args.distributed, args.coordinator, args.num_processes,
+                                             args.process_id))
   config, axes, seeds = sweep_plan(args)
   logging_sinks.options_from(args).check()
   if args.num_devices is not None:
@@ -158,9 +172,12 @@ def validate_sweep(args: SweepArgs) -> SweepPlan:
       raise ValueError(f"--num-devices: {error}") from None
   if args.resume and args.checkpoint_every == 0:
     raise ValueError("--resume needs checkpoints to go on writing: --checkpoint-every must be > 0")
-  out = checkpoint.ensure_writable_dir(sweep_out_dir(args, config), "--out")
-  meta = checkpoint.check_run_folder(os.path.join(out, "checkpoints"), resume=args.resume,
-                                     expected=sweep_identity(config, axes, seeds))
+  def check_folder():  # process 0's alone, with several processes: the others never touch --out
+    out = checkpoint.ensure_writable_dir(sweep_out_dir(args, config), "--out")
+    return checkpoint.check_run_folder(os.path.join(out, "checkpoints"), resume=args.resume,
+                                       expected=sweep_identity(config, axes, seeds))
+
+  meta = multihost.agreed(check_folder)
   if meta is not None and args.runs_per_group is not None and args.runs_per_group != meta["runs_per_group"]:
     raise ValueError(f"--runs-per-group: the checkpointed sweep ran {meta['runs_per_group']} runs per group; "
                      f"resume it with that (or leave the flag out), not {args.runs_per_group}")
@@ -169,10 +186,12 @@ def validate_sweep(args: SweepArgs) -> SweepPlan:
 
 def sweep(plan: SweepPlan) -> int:
   from focops_jax.sweep import point_label, run_sweep
-  from focops_jax import logging_sinks, provenance
+  from focops_jax import logging_sinks, multihost, provenance
 
   args, config, axes, seeds, out = plan.args, plan.config, plan.axes, plan.seeds, plan.out
-  provenance.record_run(out, config, "sweep", args)
+  writer = multihost.is_writer()  # process 0 of several writes the folder and prints; the others compute
+  if writer:
+    provenance.record_run(out, config, "sweep", args)
   try:
     result = run_sweep(config, axes, seeds, out_dir=out, progress_every=args.progress_every,
                        runs_per_group=args.runs_per_group, checkpoint_every=args.checkpoint_every,
@@ -181,6 +200,10 @@ def sweep(plan: SweepPlan) -> int:
   except interrupt.Stopped as stopped:
     print(f"focops sweep: stopped on a signal at {stopped.where}", file=sys.stderr, flush=True)
     return interrupt.EXIT_STOPPED
+  except multihost.PeerLost as lost:  # ended at once: JAX's own shutdown would wait for the lost process
+    multihost.exit_now(f"focops sweep: error: {lost}")
+  if not writer:
+    return EXIT_NONFINITE if result.failures else 0
   if args.tensorboard:
     logging_sinks.write_sweep_tensorboard(out, result.points, result.metrics, point_label)
   print(f"done: {len(result.points)} runs in {result.wall_s:.1f} s (compile {result.compile_s:.1f} s) -> "
