@@ -10,5 +10,6 @@ nav:
   - Tasks: envs.md
   - Cost semantics: cost-semantics.md
   - Reliability: reliability.md
+  - Several hosts: multihost.md
 markdown_extensions:
   - tables
