@@ -154,3 +154,42 @@ def test_launch_is_read_from_the_flags_then_focops_then_torchrun_variables():
                              (("env",), {**torchrun, "RANK": "x"}, "RANK")]:
     with pytest.raises(ValueError, match=message):
       multihost.launch_from(*args, environ=env)
+
+
+@pytest.mark.slow
+def test_a_group_the_processes_cannot_split_is_padded_on_resume(workdir):
+  """Started as 1 process (1 device) with 3 runs per group, stopped by SIGTERM, resumed as 2 processes:
+  each group is stepped as 4 runs (one copy of its last, dropped). The per-device program then differs
+  (2 runs, not 3), so allclose to the uninterrupted sweep rather than identical."""
+  import csv
+
+  reference, moved = workdir / "pad-reference", workdir / "pad-moved"
+  env = _env(workdir, 1)
+  done = subprocess.run(_argv(workdir, reference, "--runs-per-group", "3"), env=env, cwd=ROOT, capture_output=True,
+                        text=True, timeout=600)
+  assert done.returncode == 0, done.stderr[-3000:]
+  first = subprocess.Popen(_argv(workdir, moved, "--runs-per-group", "3"), env=env, cwd=ROOT, text=True,
+                           stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
+  for line in first.stdout:
+    if "group 1/2 iter 4/8" in line:
+      first.send_signal(signal.SIGTERM)
+      break
+  first.stdout.read()
+  assert first.wait(timeout=300) == 4  # interrupt.EXIT_STOPPED, with a checkpoint
+  port = _port()
+  with _log(workdir, "pad-1.log") as log1:
+    other = subprocess.Popen(_argv(workdir, moved, "--resume", "--coordinator", f"localhost:{port}",
+                                   "--num-processes", "2", "--process-id", "1"),
+                             env=env, cwd=ROOT, text=True, stdout=log1, stderr=subprocess.STDOUT)
+    main = subprocess.run(_argv(workdir, moved, "--resume", "--coordinator", f"localhost:{port}",
+                                "--num-processes", "2", "--process-id", "0"),
+                          env=env, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert other.wait(timeout=120) == 0
+  assert main.returncode == 0, main.stderr[-3000:]
+  assert "each group stepped as 4 runs" in main.stdout
+  read = lambda folder: list(csv.DictReader(open(folder / "results.csv")))
+  a, b = read(reference), read(moved)
+  assert [(r["run"], r["iteration"]) for r in a] == [(r["run"], r["iteration"]) for r in b] and len(a) == 6 * 8
+  for name in ("episode_return", "nu", "policy_loss", "value_loss", "kl"):
+    np.testing.assert_allclose([float(r[name]) for r in b], [float(r[name]) for r in a], rtol=1e-5, atol=1e-6,
+                               err_msg=name)
