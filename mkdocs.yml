@@ -11,5 +11,6 @@ nav:
   - Cost semantics: cost-semantics.md
   - "Outputs: what each number is called": outputs.md
   - Reliability: reliability.md
+  - Several hosts: multihost.md
 markdown_extensions:
   - tables

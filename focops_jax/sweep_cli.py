@@ -83,6 +83,17 @@ class SweepArgs:
   """Output folder (default runs/sweep-<env>-<algo>)."""
   tensorboard: bool = False
   """At the end, write each run's curves as a TensorBoard run under <out>/tb/run-<i>-<point>."""
+  distributed: Optional[str] = None
+  """Run as one of several processes of a job (docs/multihost.md): env (the next three flags, else
+  FOCOPS_COORDINATOR / FOCOPS_NUM_PROCESSES / FOCOPS_PROCESS_ID, else torchrun's MASTER_ADDR:MASTER_PORT /
+  WORLD_SIZE / RANK) or auto (JAX's detection: SLURM srun, Open MPI); default off (one process), or
+  FOCOPS_DISTRIBUTED's."""
+  coordinator: Optional[str] = None
+  """HOST:PORT of process 0, where the job's processes meet (implies --distributed env)."""
+  num_processes: Optional[int] = None
+  """Processes in the job (implies --distributed env)."""
+  process_id: Optional[int] = None
+  """This process's index, 0 .. --num-processes - 1; process 0 writes the folder (implies --distributed env)."""
 
 
 def sweep_plan(args: SweepArgs) -> tuple[TrainConfig, dict[str, tuple[float, ...]], tuple[int, ...]]:
@@ -182,15 +193,24 @@ def validate_sweep(args: SweepArgs) -> SweepPlan:
   """The flags (`sweep_plan`), the output folder and (with --resume) the checkpoint, before any compile."""
   if args.resume and args.force:
     raise ValueError("--resume continues the sweep in --out, --force replaces it: pass one of them")
-  if args.resume:
-    config, axes, seeds, out, meta = _resume_plan(args)
-  else:
-    config, axes, seeds = sweep_plan(args)  # first: a bad flag is refused before the imports below load JAX
-  from focops_jax import checkpoint, logging_sinks
-
   if not args.resume:
-    out, meta = checkpoint.check_writable_dir(sweep_out_dir(args, config), "--out"), None
-    checkpoint.check_new_run(out, args.force)
+    config, axes, seeds = sweep_plan(args)  # first: a bad flag is refused before the imports below load JAX
+  from focops_jax import checkpoint, logging_sinks, multihost
+
+  # Before anything touches a device: several processes see each other's devices only if they join first.
+  multihost.initialize(multihost.launch_from(args.distributed, args.coordinator, args.num_processes,
+                                             args.process_id))
+  # The folder is process 0's alone, with several processes: the others never touch --out, and get its
+  # reading (or its error).
+  if args.resume:
+    config, axes, seeds, out, meta = multihost.agreed(lambda: _resume_plan(args))
+  else:
+    def check_folder() -> str:
+      out = checkpoint.check_writable_dir(sweep_out_dir(args, config), "--out")
+      checkpoint.check_new_run(out, args.force)
+      return out
+
+    out, meta = multihost.agreed(check_folder), None
   logging_sinks.options_from(args).check()
   if args.num_devices is not None:
     from focops_jax.sweep import runs_devices
@@ -242,14 +262,16 @@ def _resume_plan(args: SweepArgs) -> tuple[TrainConfig, dict[str, tuple[float, .
 
 def sweep(plan: SweepPlan) -> int:
   from focops_jax.sweep import point_label, run_sweep
-  from focops_jax import logging_sinks, provenance
+  from focops_jax import logging_sinks, multihost, provenance
 
   args, config, axes, seeds, out = plan.args, plan.config, plan.axes, plan.seeds, plan.out
-  if args.force:
-    from focops_jax import checkpoint
+  writer = multihost.is_writer()  # process 0 of several writes the folder and prints; the others compute
+  if writer:
+    if args.force:
+      from focops_jax import checkpoint
 
-    checkpoint.set_aside_run(out, log=lambda line: print(f"focops sweep: {line}", file=sys.stderr, flush=True))
-  provenance.record_run(out, config, "sweep", args)
+      checkpoint.set_aside_run(out, log=lambda line: print(f"focops sweep: {line}", file=sys.stderr, flush=True))
+    provenance.record_run(out, config, "sweep", args)
   try:
     result = run_sweep(config, axes, seeds, out_dir=out, progress_every=args.progress_every,
                        runs_per_group=args.runs_per_group, checkpoint_every=args.checkpoint_every,
@@ -258,6 +280,10 @@ def sweep(plan: SweepPlan) -> int:
   except interrupt.Stopped as stopped:
     print(f"focops sweep: stopped on a signal at {stopped.where}", file=sys.stderr, flush=True)
     return interrupt.EXIT_STOPPED
+  except multihost.PeerLost as lost:  # ended at once: JAX's own shutdown would wait for the lost process
+    multihost.exit_now(f"focops sweep: error: {lost}")
+  if not writer:
+    return EXIT_NONFINITE if result.failures else 0
   if args.tensorboard:
     logging_sinks.write_sweep_tensorboard(out, result.points, result.metrics, point_label)
   print(f"done: {len(result.points)} runs in {result.wall_s:.1f} s (compile {result.compile_s:.1f} s) -> "
