@@ -20,9 +20,8 @@ from typing import Annotated, Any, Literal, Optional
 
 import tyro
 
+from focops_jax.flags import EXIT_BAD_INPUT, check_count
 from focops_jax.stats import format_interval
-
-EXIT_BAD_INPUT = 2  # as cli.EXIT_BAD_INPUT (not imported: cli imports this module)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -74,11 +73,6 @@ class EvalPlan:
   video: Any = None   # video.VideoSettings when --video
 
 
-def _check_count(flag: str, value: Any, minimum: int) -> None:
-  if not (isinstance(value, int) and not isinstance(value, bool) and value >= minimum):
-    raise ValueError(f"{flag}: expected an integer >= {minimum}, got {value!r}")
-
-
 def _writable_file(path: str, flag: str, suffixes: tuple[str, ...]) -> str:
   from focops_jax import checkpoint
 
@@ -115,8 +109,8 @@ def eval_plan(args: EvalArgs) -> EvalPlan:
   from focops_jax import grid, gym_backend, saved_policy
   from focops_jax.train import make_train
 
-  _check_count("--episodes", args.episodes, 1)
-  _check_count("--num-bootstrap", args.num_bootstrap, 2)
+  check_count("--episodes", args.episodes, 1)
+  check_count("--num-bootstrap", args.num_bootstrap, 2)
   seeds = grid.parse_seeds("--seeds", args.seeds)
   saved = saved_policy.load_saved_policy(args.path, "RUN", run=args.run)
   if args.env is not None and args.env != saved.config.env:
