@@ -111,8 +111,9 @@ class Bar:
     self.progress.update(self.task, completed=done, rate=f"{rate:,.0f}" if math.isfinite(rate) else "?",
                          left=format_seconds(left))
 
-  def close(self) -> None:
-    self.progress.stop()
+  def close(self) -> None:  # once or more (an error path closes it before the finally does)
+    if self.progress.live.is_started:
+      self.progress.stop()
 
 
 def open_display(total: float, done: float = 0, description: str = "", stream: IO[str] | None = None,

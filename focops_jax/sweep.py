@@ -174,7 +174,10 @@ def device_memory_limit() -> int | None:
 def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: Sequence[int], *,
               out_dir: str | None = None, progress_every: int = 10, runs_per_group: int | None = None,
               checkpoint_every: int = 0, resume: bool = False, num_devices: int | None = None,
-              log: Callable[[str], None] = print) -> SweepResult:
+              log: Callable[[str], None] = print,
+              on_progress: Callable[[float, float | None], None] | None = None) -> SweepResult:
+  """The grid `axes` x `seeds`, vmapped in groups of runs; `log` gets the progress lines, `on_progress`
+  (fraction of the sweep done, seconds left or None) is called after each chunk, on process 0."""
   unknown = sorted(set(axes) - set(SWEEPABLE))
   if unknown:
     raise ValueError(f"cannot sweep {unknown}: sweepable hyperparameters are {', '.join(SWEEPABLE)}")
@@ -187,7 +190,7 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
   devices = runs_devices(num_devices)
   writer = multihost.is_writer()  # process 0 (or the only one): the only one to touch out_dir
   if not writer:
-    log = lambda line: None  # noqa: E731  (process 0 prints the job's progress)
+    log, on_progress = (lambda line: None), None  # process 0 shows the job's progress
   points = grid.cartesian(axes, list(seeds))
   if config.eta is None and "delta" in axes and "eta" not in axes:
     points = [{**p, "eta": gate_bound(config.eta, p["delta"])} for p in points]
@@ -319,6 +322,8 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
     log(f"group {g + 1}/{len(groups)} iter {c.done}/{num_iterations}: {names.RETURN_LAST100} {_spread(ret)}, "
         f"{names.last100(cost_key)} {_spread(cost)} ({names.SPREAD_MEANING}), "
         f"nu mean {np.mean(c.metrics['nu'][:, -1]):.3f}, {run.seconds():.0f} s{left}")
+    if on_progress is not None:
+      on_progress(step / pace.total, pace.left(step))
     for r in np.flatnonzero(np.asarray(c.metrics["nonfinite"])[:, -1]):
       index = g * runs_per_group + int(r)
       if index < num_real and index not in reported:

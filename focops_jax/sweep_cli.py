@@ -6,8 +6,10 @@ The grid itself runs in focops_jax/sweep.py (`run_sweep`), on focops_jax/runner.
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import sys
+import time
 from typing import Any, Optional
 
 from focops_jax import flags, interrupt, presets
@@ -225,6 +227,26 @@ def validate_sweep(args: SweepArgs) -> SweepPlan:
   return SweepPlan(args=args, config=config, axes=axes, seeds=seeds, out=out)
 
 
+def _progress_display(config: TrainConfig, axes: dict[str, tuple[float, ...]], seeds: tuple[int, ...],
+                      live: bool | None = None):
+  """The sweep's progress display (focops_jax/progress.py: a bar on a terminal, plain lines elsewhere) over
+  the samples of all its runs, and the `on_progress` hook that moves it."""
+  from focops_jax import progress
+
+  num_runs = math.prod(len(values) for values in axes.values()) * len(seeds)
+  total = num_runs * config.num_iterations * config.batch_size
+  display = progress.open_display(total, 0, f"sweep {config.algo} on {config.env}", live=live)
+  last = {"t": None, "done": 0.0}
+
+  def on_progress(fraction: float, left: float | None) -> None:
+    now, done = time.perf_counter(), fraction * total
+    rate = (done - last["done"]) / (now - last["t"]) if last["t"] is not None and now > last["t"] else math.nan
+    last.update(t=now, done=done)
+    display.update(done, rate, left)
+
+  return display, on_progress
+
+
 def _resume_plan(args: SweepArgs) -> tuple[TrainConfig, dict[str, tuple[float, ...]], tuple[int, ...], str,
                                           dict[str, Any]]:
   """--resume: the sweep's own config (its config.toml) and grid (its checkpoint's axes and seeds) with the
@@ -272,16 +294,21 @@ def sweep(plan: SweepPlan) -> int:
 
       checkpoint.set_aside_run(out, log=lambda line: print(f"focops sweep: {line}", file=sys.stderr, flush=True))
     provenance.record_run(out, config, "sweep", args)
+  display, on_progress = _progress_display(config, axes, seeds, live=None if writer else False)
   try:
     result = run_sweep(config, axes, seeds, out_dir=out, progress_every=args.progress_every,
                        runs_per_group=args.runs_per_group, checkpoint_every=args.checkpoint_every,
-                       resume=args.resume, num_devices=args.num_devices,
-                       log=lambda line: print(line, flush=True))
+                       resume=args.resume, num_devices=args.num_devices, log=display.print,
+                       on_progress=on_progress)
   except interrupt.Stopped as stopped:
+    display.close()
     print(f"focops sweep: stopped on a signal at {stopped.where}", file=sys.stderr, flush=True)
     return interrupt.EXIT_STOPPED
   except multihost.PeerLost as lost:  # ended at once: JAX's own shutdown would wait for the lost process
+    display.close()
     multihost.exit_now(f"focops sweep: error: {lost}")
+  finally:
+    display.close()
   if not writer:
     return EXIT_NONFINITE if result.failures else 0
   if args.tensorboard:

@@ -45,3 +45,35 @@ def test_plain_lines_go_to_their_stream_one_by_one():
   lines.print("second")
   lines.close()
   assert stream.getvalue() == "first\nsecond\n"
+
+
+def test_the_sweep_bar_counts_the_samples_of_all_its_runs(monkeypatch):
+  """focops sweep's display: its total is every run's samples, and each chunk's fraction moves it."""
+  from focops_jax import progress, sweep_cli
+  from focops_jax.config import TrainConfig
+
+  updates = []
+
+  class Recorder:
+    def __init__(self, total, done, description, live):
+      self.total, self.description = total, description
+
+    def print(self, line):
+      pass
+
+    def update(self, done, rate, left):
+      updates.append((done, rate, left))
+
+    def close(self):
+      pass
+
+  monkeypatch.setattr(progress, "open_display",
+                      lambda total, done=0, description="", stream=None, live=None: Recorder(total, done, description,
+                                                                                             live))
+  config = TrainConfig(env="probe-speed", num_envs=4, unroll_length=8, minibatch_size=8, total_samples=320)
+  display, on_progress = sweep_cli._progress_display(config, {"lam": (0.5, 1.0, 2.0)}, (0, 1))
+  assert display.total == 6 * 10 * 32 and display.description == "sweep focops on probe-speed"
+  on_progress(0.25, None)
+  on_progress(0.5, 12.0)
+  assert [u[0] for u in updates] == [480.0, 960.0] and updates[1][2] == 12.0
+  assert updates[0][1] != updates[0][1] and updates[1][1] > 0  # no rate before two chunks, then samples/s
