@@ -68,6 +68,11 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
   parser.add_argument("--keep-other-tasks", action="store_true",
                       help="table4: keep the rows table4.json has for tasks not in --envs (checked against their "
                            "sweeps) and evaluate only --envs")
+  parser.add_argument("--distributed", choices=("off", "env", "auto"), default=None,
+                      help="run the study's sweeps as one job of several processes (docs/multihost.md)")
+  parser.add_argument("--coordinator", default=None, help="HOST:PORT of process 0 (implies --distributed env)")
+  parser.add_argument("--num-processes", type=int, default=None, help="processes in the job")
+  parser.add_argument("--process-id", type=int, default=None, help="this process's index; 0 writes the files")
   args = parser.parse_args(argv)
   if args.keep_other_tasks and args.study != "table4":
     parser.error("--keep-other-tasks applies to table4 only")
@@ -103,6 +108,14 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
     print(f"{_name(prog)} {args.study}: error: {error}", file=sys.stderr)
     return 2
   if not args.build_only:
+    from focops_jax import multihost
+
+    try:  # several processes of one job (docs/multihost.md): joined before anything touches a device
+      multihost.initialize(multihost.launch_from(args.distributed, args.coordinator, args.num_processes,
+                                                 args.process_id))
+    except ValueError as error:
+      print(f"{_name(prog)} {args.study}: error: {error}", file=sys.stderr)
+      return 2
     compile_cache.enable()  # a study run again after a kill loads its sweeps' programs instead of compiling
     try:
       with interrupt.graceful():  # SIGTERM / Ctrl-C: the sweep in flight checkpoints, the study stops
@@ -111,6 +124,10 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
       print(f"{_name(prog)} {args.study}: stopped on a signal at {stopped.where}; run the same command "
             "again to go on", file=sys.stderr, flush=True)
       return interrupt.EXIT_STOPPED
+    except multihost.PeerLost as lost:  # ended at once: JAX's own shutdown would wait for the lost process
+      multihost.exit_now(f"{_name(prog)} {args.study}: error: {lost}")
+    if not multihost.is_writer():  # process 0 builds the figures and tables from the folder it wrote
+      return 0
   if args.study == "thresholds":
     build_thresholds(args.out, envs, write_registry=args.write_registry)
   elif args.study in ("figure1",):

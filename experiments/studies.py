@@ -77,8 +77,11 @@ def run_specs(specs: Sequence[SweepSpec], root: str, scale: Scale, log: Callable
   """Each spec's sweep: skipped if finished with the same identity, resumed if checkpointed, else run.
   `program` is the command recorded in each sweep's provenance.json (with `study` after it)."""
   from focops_jax.sweep import run_sweep, sweep_identity
-  from focops_jax import checkpoint, provenance
+  from focops_jax import checkpoint, multihost, provenance
 
+  writer = multihost.is_writer()  # in a job of several processes (docs/multihost.md) process 0 alone writes
+  if not writer:
+    log = lambda line: None  # noqa: E731
   for spec in specs:
     config = study_config(spec, scale)
     axes = {name: values for name, values in spec.axes}
@@ -86,24 +89,34 @@ def run_specs(specs: Sequence[SweepSpec], root: str, scale: Scale, log: Callable
     folder = spec.folder(root)
     identity = json.loads(json.dumps(checkpoint.jsonable(sweep_identity(config, axes, seeds))))
     done_file = os.path.join(folder, "sweep.json")
-    if os.path.exists(done_file) and read_json(done_file).get("identity") == identity:
+
+    def state() -> str:
+      """finished, resume or new: process 0's reading of the folder (the others never touch it)."""
+      if os.path.exists(done_file) and read_json(done_file).get("identity") == identity:
+        return "finished"
+      resume = checkpoint.newest_step(os.path.join(folder, "checkpoints")) is not None
+      os.makedirs(folder, exist_ok=True)
+      # The same config.toml and provenance.json as `focops sweep` writes, so a study's sweep says what ran it.
+      provenance.record_run(folder, config, study, {
+          "env": spec.env, "algo": spec.algo, "axes": axes, "seeds": list(seeds), "samples": scale.samples,
+          "runs_per_group": scale.runs_per_group, "config_overrides": dict(scale.config_overrides),
+          **({"config_file": scale.config_file} if scale.config_file is not None else {})},
+          program=program)
+      return "resume" if resume else "new"
+
+    found = multihost.agreed(state, f"sharing process 0's reading of {folder}")
+    if found == "finished":
       log(f"{folder}: finished, read back")
       continue
-    resume = checkpoint.newest_step(os.path.join(folder, "checkpoints")) is not None
-    os.makedirs(folder, exist_ok=True)
-    # The same config.toml and provenance.json as `focops sweep` writes, so a study's sweep says what ran it.
-    provenance.record_run(folder, config, study, {
-        "env": spec.env, "algo": spec.algo, "axes": axes, "seeds": list(seeds), "samples": scale.samples,
-        "runs_per_group": scale.runs_per_group, "config_overrides": dict(scale.config_overrides),
-        **({"config_file": scale.config_file} if scale.config_file is not None else {})},
-        program=program)
-    log(f"{folder}: {'resuming' if resume else 'running'} {ALGO_LABELS[spec.algo]} on {spec.env}, "
+    log(f"{folder}: {'resuming' if found == 'resume' else 'running'} {ALGO_LABELS[spec.algo]} on {spec.env}, "
         f"{len(seeds)} seeds x {scale.samples:,} samples{' over ' + str(axes) if axes else ''}")
     run_sweep(config, axes, seeds, out_dir=folder, progress_every=scale.progress_every,
-              runs_per_group=scale.runs_per_group, checkpoint_every=scale.checkpoint_every, resume=resume, log=log)
-    manifest = read_json(done_file)
-    manifest["identity"] = identity
-    outputs.write_json(done_file, manifest)
+              runs_per_group=scale.runs_per_group, checkpoint_every=scale.checkpoint_every,
+              resume=found == "resume", log=log)
+    if writer:
+      manifest = read_json(done_file)
+      manifest["identity"] = identity
+      outputs.write_json(done_file, manifest)
 
 
 # ---- the studies ----

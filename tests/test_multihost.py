@@ -19,11 +19,11 @@ import time
 import numpy as np
 import pytest
 
-from focops_jax import checkpoint, multihost
+from focops_jax import checkpoint, multihost, names
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # 8 iterations of 4 envs x 32 steps: the 100-step episodes end (iterations 4 and 7), so returns are compared.
-FLAGS = ["--env", "probe-speed", "--samples", str(4 * 32 * 8), "--num-envs", "4", "--unroll-length", "32",
+FLAGS = ["--env", "probe-speed", "--total-samples", str(4 * 32 * 8), "--num-envs", "4", "--unroll-length", "32",
          "--minibatch-size", "32", "--lam", "0.5,1.5,3.0", "--seeds", "2", "--progress-every", "2",
          "--checkpoint-every", "2"]
 FILES = ("results.csv", "summary.csv")
@@ -190,6 +190,37 @@ def test_a_group_the_processes_cannot_split_is_padded_on_resume(workdir):
   read = lambda folder: list(csv.DictReader(open(folder / "results.csv")))
   a, b = read(reference), read(moved)
   assert [(r["run"], r["iteration"]) for r in a] == [(r["run"], r["iteration"]) for r in b] and len(a) == 6 * 8
-  for name in ("episode_return", "nu", "policy_loss", "value_loss", "kl"):
+  for name in (names.RETURN_ITER_MEAN, "nu", "policy_loss", "value_loss", "kl"):
     np.testing.assert_allclose([float(r[name]) for r in b], [float(r[name]) for r in a], rtol=1e-5, atol=1e-6,
                                err_msg=name)
+
+
+STUDY = ["-m", "experiments.paper", "thresholds", "--envs", "probe-speed", "--seeds", "2", "--samples",
+         str(4 * 32 * 8), "--progress-every", "4", "--set", "num_envs=4", "unroll_length=32", "minibatch_size=32",
+         "num_epochs=2"]
+
+
+def test_a_study_runs_as_two_processes_and_builds_what_one_process_builds(workdir):
+  """`experiments.paper` (`focops paper`) as 2 processes: the sweep folder and the study's table are the
+  one-process study's (on 2 devices, as above); process 1 writes nothing and builds nothing."""
+  one, two, port = workdir / "study-one", workdir / "study-two", _port()
+  done = subprocess.run([sys.executable, *STUDY, "--out", str(one)], env=_env(workdir, 2), cwd=ROOT,
+                        capture_output=True, text=True, timeout=600)
+  assert done.returncode == 0, done.stderr[-3000:]
+  argv = lambda pid: [sys.executable, *STUDY, "--out", str(two), "--coordinator", f"localhost:{port}",
+                      "--num-processes", "2", "--process-id", str(pid)]
+  with _log(workdir, "study-1.log") as log1:
+    other = subprocess.Popen(argv(1), env=_env(workdir, 1), cwd=ROOT, text=True, stdout=log1, stderr=subprocess.STDOUT)
+    main = subprocess.run(argv(0), env=_env(workdir, 1), cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert other.wait(timeout=120) == 0, (workdir / "study-1.log").read_text()[-3000:]
+  assert main.returncode == 0, main.stderr[-3000:]
+  assert "thresholds: written under" in main.stdout
+  assert "written under" not in (workdir / "study-1.log").read_text()
+  [sweep] = os.listdir(one / "sweeps")
+  for name in FILES:
+    assert (two / "sweeps" / sweep / name).read_bytes() == (one / "sweeps" / sweep / name).read_bytes(), name
+  tables = sorted(p for p in os.listdir(one) if p.endswith((".csv", ".json", ".md")))
+  assert tables and tables == sorted(p for p in os.listdir(two) if p.endswith((".csv", ".json", ".md")))
+  for name in tables:
+    if name.endswith(".csv"):
+      assert (two / name).read_text() == (one / name).read_text(), name
