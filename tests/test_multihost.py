@@ -200,6 +200,7 @@ STUDY = ["-m", "experiments.paper", "thresholds", "--envs", "probe-speed", "--se
          "num_epochs=2"]
 
 
+@pytest.mark.slow  # about 2 minutes on 2 cores; the sweep tests above cover the same machinery by default
 def test_a_study_runs_as_two_processes_and_builds_what_one_process_builds(workdir):
   """`experiments.paper` (`focops paper`) as 2 processes: the sweep folder and the study's table are the
   one-process study's (on 2 devices, as above); process 1 writes nothing and builds nothing."""
