@@ -148,7 +148,8 @@ def main(argv=None) -> int:
                       help="file lock serialising the timed sections of parallel benchmark processes")
   parser.add_argument("--env-steps", type=int, default=None, help="steps per env-only scan (default: the suite's)")
   parser.add_argument("--iterations", type=int, default=None,
-                      help="timed training iterations of FOCOPS and of each brax PPO epoch (default: the suite's)")
+                      help="timed training iterations of FOCOPS (the width rows and the vmapped-runs rows) and of each "
+                           "brax PPO epoch (default: the suite's)")
   parser.add_argument("--newton-loop", choices=("while", "scan"), default=None,
                       help="every MJX task of this process solves with MJX's Newton while_loop or a fixed-length "
                            "scan (SafeMjxEnv.newton_loop; rows tagged newton_scan)")
@@ -167,6 +168,8 @@ def main(argv=None) -> int:
       if value < 1:
         parser.error(f"--{name.replace('_', '-')} must be >= 1")
       cfg[name] = value
+      if name == "iterations":
+        cfg["paper_runs_iterations"] = value
   from focops_jax import probe_envs  # noqa: F401  (registers probe-* envs, used by the smoke suite)
   env = args.env or cfg["env"]
   out = args.out or results_io.default_results_path()
