@@ -61,6 +61,7 @@ def _run(tmp_path, name, devices_visible, num_devices, runs_per_group="none", st
   return info, metrics, out
 
 
+@pytest.mark.slow  # about 2 minutes on 2 cores; tests/test_multihost.py covers a sharded sweep and a resume on another count by default
 def test_a_grid_sharded_over_four_devices_equals_it_on_one_and_resumes_on_two(tmp_path):
   one_info, one, _ = _run(tmp_path, "one", devices_visible=4, num_devices=1)
   four_info, four, out = _run(tmp_path, "four", devices_visible=4, num_devices=4)
