@@ -180,8 +180,13 @@ def load_run_policy(out_dir: str, run: int) -> dict[str, Any]:
   return {"policy": unflatten_params(policy), "obs_mean": flat["obs_mean"], "obs_std": flat["obs_std"]}
 
 
+def group_key(group: int) -> str:
+  """A sweep's name for a group of runs: its policies file (policies/<key>.npz) and its checkpoint history."""
+  return f"group_{group:03d}"
+
+
 def _group_file(out_dir: str, run: int, runs_per_group: int) -> str:
-  return os.path.join(out_dir, POLICIES_DIR, f"group_{run // runs_per_group:03d}.npz")  # as sweep._group_key
+  return os.path.join(out_dir, POLICIES_DIR, f"{group_key(run // runs_per_group)}.npz")
 
 
 def _load_sweep_run(folder: str, run: int | None, flag: str) -> SavedPolicy:

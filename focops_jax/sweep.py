@@ -295,13 +295,13 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
       restored = run.restore(template, log=log)
     resumed_step, meta = restored.step, restored.meta
     group, group_iterations = int(meta["group"]), int(meta["group_iterations"])
-    all_metrics = [restored.history[_group_key(g)] for g in range(group)]
+    all_metrics = [restored.history[saved_policy.group_key(g)] for g in range(group)]
     if group_iterations == num_iterations:
-      all_metrics.append(restored.history[_group_key(group)])
+      all_metrics.append(restored.history[saved_policy.group_key(group)])
       start_group = group + 1
     else:
-      start_group, restored_state = group, (_pad_runs(restored.state, lanes), restored.history[_group_key(group)],
-                                            group_iterations)
+      current = restored.history[saved_policy.group_key(group)]
+      start_group, restored_state = group, (_pad_runs(restored.state, lanes), current, group_iterations)
     log(f"resuming from checkpoint step {resumed_step}: group {group + 1}/{len(groups)} at iteration "
         f"{group_iterations}/{num_iterations}")
   hparams = hparam_rows(base, points)
@@ -340,11 +340,11 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
       else:
         policies = jax.device_get(jax.vmap(trainer.policy_params)(c.state))
       if writer:
-        outputs.save_params(os.path.join(out_dir, POLICIES_DIR, f"{_group_key(g)}.npz"), policies)
+        outputs.save_params(os.path.join(out_dir, POLICIES_DIR, f"{saved_policy.group_key(g)}.npz"), policies)
 
   def snapshot(g: int, done: int, current: dict[str, np.ndarray]) -> tuple[int, dict[str, Any], dict[str, Any]]:
     """The checkpoint after `done` iterations of group `g`: every group's metrics so far."""
-    history = {_group_key(i): m for i, m in enumerate(all_metrics + [current])}
+    history = {saved_policy.group_key(i): m for i, m in enumerate(all_metrics + [current])}
     return g * num_iterations + done, history, {
         "runs_per_group": runs_per_group, "group": g, "group_iterations": done, "num_groups": len(groups),
         "iteration": done}
@@ -417,10 +417,6 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
 def _portable_restore(restored: checkpoint.Restored) -> tuple[int, Any, dict[str, Any], dict[str, Any]]:
   """A restored checkpoint as plain picklable data, for `multihost.agreed`."""
   return restored.step, multihost.portable(restored.state), restored.history, restored.meta
-
-
-def _group_key(group: int) -> str:
-  return f"group_{group:03d}"
 
 
 def _concat_groups(groups: list[Mapping[str, np.ndarray]], num_real: int) -> dict[str, np.ndarray]:
