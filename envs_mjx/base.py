@@ -181,7 +181,9 @@ class SafeMjxEnv(PipelineEnv):
       raise TypeError(f"{type(self).__name__} needs a {self.config_class.__name__}, got {type(config).__name__}")
     self.config = config
     self.mj_model = mj_model
-    super().__init__(sys=mjcf.load_model(mj_model), backend="mjx", n_frames=config.frame_skip, **kwargs)
+    # a profile's substeps divide the timestep (load_mj_model) and multiply the frame skip: dt is Gym's
+    super().__init__(sys=mjcf.load_model(mj_model), backend="mjx",
+                     n_frames=config.frame_skip * config.physics_profile.substeps, **kwargs)
 
   def pipeline_init(self, q: jax.Array, qd: jax.Array, act: jax.Array | None = None,
                     ctrl: jax.Array | None = None) -> brax_mjx_pipeline.State:

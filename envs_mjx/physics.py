@@ -12,6 +12,9 @@
 - `candidate`: the cheaper model proposed for the task, whether or not it passed the gate (on the tasks that
   passed it is `fast`). It exists so the gate's evidence for a rejected or ungated candidate can be rerun
   by a command; a study should use `gym` or `fast`.
+- `candidate2`: a second candidate, on a task whose first one failed the gate (Ant: Euler at half the
+  timestep, twice the substeps); elsewhere the same as `candidate`. A name is never reused for another
+  model, so the runs a rejected candidate trained stay reproducible.
 
 A profile is data on the task's config class (`TaskConfig.physics_profiles`, built by `task_profiles`);
 `TaskConfig.physics` picks one.
@@ -24,7 +27,7 @@ from typing import Any
 
 import mujoco
 
-PHYSICS = ("gym", "fast", "candidate")
+PHYSICS = ("gym", "fast", "candidate", "candidate2")
 INTEGRATORS = {"euler": mujoco.mjtIntegrator.mjINT_EULER, "rk4": mujoco.mjtIntegrator.mjINT_RK4,
                "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST}  # the three MJX implements
 
@@ -34,7 +37,8 @@ class PhysicsProfile:
   """Edits of a loaded MjModel; a None field keeps the XML's value.
 
   solver_iterations / ls_iterations are the defaults of the task config's fields of the same names (a config
-  that sets them wins). floor_geoms: the robot geoms that keep colliding, each with the world's geoms (the
+  that sets them wins). substeps: the XML's timestep divided by it and the task's frame skip multiplied by
+  it, so the control step dt stays and the integration is finer. floor_geoms: the robot geoms that keep colliding, each with the world's geoms (the
   floor) only; every other robot geom, and every robot-robot pair, stops colliding. None keeps the XML's.
   """
 
@@ -43,6 +47,7 @@ class PhysicsProfile:
   ls_iterations: int | None = None
   eulerdamp: bool = True  # False: Euler treats joint damping explicitly (no extra solve per substep)
   floor_geoms: tuple[str, ...] | None = None
+  substeps: int = 1
 
   def __post_init__(self):
     if self.integrator is not None and self.integrator not in INTEGRATORS:
@@ -51,12 +56,16 @@ class PhysicsProfile:
       value = getattr(self, name)
       if value is not None and not (isinstance(value, int) and value > 0):
         raise ValueError(f"{name} must be None or a positive int, got {value!r}")
+    if not (isinstance(self.substeps, int) and self.substeps > 0):
+      raise ValueError(f"substeps must be a positive int, got {self.substeps!r}")
     if self.floor_geoms is not None:
       object.__setattr__(self, "floor_geoms", tuple(self.floor_geoms))
 
   def apply(self, model: mujoco.MjModel) -> mujoco.MjModel:
-    """Edit `model` in place (integrator, implicit damping, collisions) and return it; the Newton caps are
-    set by `envs_mjx.base.load_mj_model` from the task config, which defaults them to this profile's."""
+    """Edit `model` in place (integrator, implicit damping, collisions, timestep) and return it; the Newton caps
+    are set by `envs_mjx.base.load_mj_model` from the task config, which defaults them to this profile's, and
+    the env multiplies its frame skip by `substeps`."""
+    model.opt.timestep /= self.substeps
     if self.integrator is not None:
       model.opt.integrator = INTEGRATORS[self.integrator]
     if not self.eulerdamp:
@@ -119,14 +128,22 @@ def colliding_pairs(model: mujoco.MjModel) -> list[tuple[str, str]]:
 
 
 def fast_profile(floor_geoms: tuple[str, ...] | None, solver_iterations: int = 2,
-                 ls_iterations: int = 4) -> PhysicsProfile:
+                 ls_iterations: int = 4, substeps: int = 1) -> PhysicsProfile:
   """The `fast` profile of a robot: Euler without implicit damping (as brax's MJX robots), Newton with 2
   iterations (brax's 1 changed the task: docs/envs.md) and the robot's measured floor-contact geoms (None:
   the XML's collisions)."""
   return PhysicsProfile(integrator="euler", solver_iterations=solver_iterations, ls_iterations=ls_iterations,
-                        eulerdamp=False, floor_geoms=floor_geoms)
+                        eulerdamp=False, floor_geoms=floor_geoms, substeps=substeps)
 
 
-def task_profiles(gym: PhysicsProfile, candidate: PhysicsProfile, passed_gate: bool) -> dict[str, PhysicsProfile]:
-  """A task's profiles: `fast` is its candidate only where the candidate passed the fidelity gate."""
-  return {"gym": gym, "fast": candidate if passed_gate else gym, "candidate": candidate}
+def task_profiles(gym: PhysicsProfile, candidate: PhysicsProfile, passed_gate: bool,
+                  candidate2: PhysicsProfile | None = None, candidate2_passed: bool = False
+                  ) -> dict[str, PhysicsProfile]:
+  """A task's profiles: `fast` is the candidate that passed the fidelity gate (the second one where both are
+  given and it passed), else `gym`; `candidate2` is `candidate` where the task has no second one."""
+  if candidate2 is None:
+    if candidate2_passed:
+      raise ValueError("candidate2_passed without a candidate2")
+    candidate2 = candidate
+  fast = candidate2 if candidate2_passed else candidate if passed_gate else gym
+  return {"gym": gym, "fast": fast, "candidate": candidate, "candidate2": candidate2}

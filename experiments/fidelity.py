@@ -171,21 +171,28 @@ def markdown(env: str, result: dict[str, Any]) -> str:
   return "\n".join(lines)
 
 
-VARIANT_EDITS = ("euler", "nodamp", "contacts", "newtonI_L")
+VARIANT_EDITS = ("euler", "implicitfast", "nodamp", "contacts", "newtonI_L", "halfdt")
 DEFAULT_VARIANTS = ("", "euler,nodamp,newton1_4,contacts", "euler,nodamp,newton2_4,contacts",
                     "euler,nodamp,newton2_8,contacts")
 
 
-def apply_variant(model: Any, edits: str, floor_geoms: Sequence[str] | None) -> None:
-  """Edit a Gymnasium MjModel in place: euler (integrator), nodamp (eulerdamp off), contacts (the fast
-  profile's floor contacts only), newtonI_L (I Newton iterations, L line-search steps)."""
+def apply_variant(gym_env: Any, edits: str, floor_geoms: Sequence[str] | None) -> None:
+  """Edit a Gymnasium env's MjModel in place: euler / implicitfast (integrator), nodamp (eulerdamp off),
+  contacts (the fast profile's floor contacts only), newtonI_L (I Newton iterations, L line-search steps),
+  halfdt (half the timestep at twice the frame skip: the same control step dt)."""
   import mujoco
 
+  model = gym_env.model
   from envs_mjx.physics import keep_only_floor_contacts
 
   for edit in filter(None, edits.split(",")):
     if edit == "euler":
       model.opt.integrator = mujoco.mjtIntegrator.mjINT_EULER
+    elif edit == "implicitfast":
+      model.opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    elif edit == "halfdt":
+      model.opt.timestep /= 2
+      gym_env.frame_skip *= 2
     elif edit == "nodamp":
       model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_EULERDAMP
     elif edit == "contacts":
@@ -215,7 +222,7 @@ def play_variants(folder: str, variants: Sequence[str], seeds: Sequence[int], ep
       policy = export.numpy_policy_from_params(arrays, config.obs_clip)
       gym_env = gym_backend.make_gym_env(config.env, task, "shipped")
       try:
-        apply_variant(gym_env.model, variant, floor_geoms)
+        apply_variant(gym_env, variant, floor_geoms)
         played = gym_backend.run_gym_episodes(task, gym_env, policy, seeds, episodes, stochastic=False,
                                               episode_length=task.config.episode_length,
                                               cost_discount=task.config.cost_discount)
@@ -294,8 +301,8 @@ def main(argv: list[str] | None = None) -> int:
       raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
     fast_config, _, _ = load_sweep(args.fast)
     gym_config, _, _ = load_sweep(args.gym)
-    if fast_config.physics not in ("fast", "candidate") or gym_config.physics != "gym":
-      raise ValueError(f"--fast must be a physics=fast (or candidate) sweep and --gym a physics=gym one; got "
+    if fast_config.physics not in ("fast", "candidate", "candidate2") or gym_config.physics != "gym":
+      raise ValueError(f"--fast must be a physics=fast (or candidate, candidate2) sweep and --gym a physics=gym one; got "
                        f"{fast_config.physics!r} and {gym_config.physics!r}")
     if (fast_config.env, fast_config.algo) != (gym_config.env, gym_config.algo):
       raise ValueError(f"the sweeps differ in task or algorithm: {fast_config.env}/{fast_config.algo} vs "

@@ -59,6 +59,20 @@ class Pace:
     return seconds_left(self.total, done, self.since, time.perf_counter() if now is None else now)
 
 
+class Rate:
+  """Progress per second between successive `tick`s (samples/s); NaN at the first tick, which has nothing
+  timed before it (for train it is the chunk that compiled), and when no time has passed."""
+
+  def __init__(self, done: float = 0.0):
+    self.done, self.t = done, None
+
+  def tick(self, done: float, now: float | None = None) -> float:
+    now = time.perf_counter() if now is None else now
+    rate = (done - self.done) / (now - self.t) if self.t is not None and now > self.t else math.nan
+    self.done, self.t = done, now
+    return rate
+
+
 def is_terminal(stream: IO[str]) -> bool:
   """Whether `stream` is an interactive terminal a live bar can redraw (not a file, a pipe or TERM=dumb)."""
   isatty = getattr(stream, "isatty", None)

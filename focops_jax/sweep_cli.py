@@ -9,7 +9,6 @@ import dataclasses
 import math
 import os
 import sys
-import time
 from typing import Any, Optional
 
 from focops_jax import flags, interrupt, presets
@@ -236,13 +235,11 @@ def _progress_display(config: TrainConfig, axes: dict[str, tuple[float, ...]], s
   num_runs = math.prod(len(values) for values in axes.values()) * len(seeds)
   total = num_runs * config.num_iterations * config.batch_size
   display = progress.open_display(total, 0, f"sweep {config.algo} on {config.env}", live=live)
-  last = {"t": None, "done": 0.0}
+  rates = progress.Rate()
 
   def on_progress(fraction: float, left: float | None) -> None:
-    now, done = time.perf_counter(), fraction * total
-    rate = (done - last["done"]) / (now - last["t"]) if last["t"] is not None and now > last["t"] else math.nan
-    last.update(t=now, done=done)
-    display.update(done, rate, left)
+    done = fraction * total
+    display.update(done, rates.tick(done), left)
 
   return display, on_progress
 

@@ -259,18 +259,15 @@ def train(plan: TrainPlan) -> int:
   display = progress.open_display(total_samples, done * config.batch_size, f"{config.algo} on {config.env}")
   display.print(f"{'iter':>6} {'samples':>10} {names.RETURN_LAST100:>14} {cost_last100:>{len(cost_last100)}} "
                 f"{'nu':>7} {'kl':>8} {'epochs':>6} {'samples/s':>10} {'eta':>12}")
-  last = {"t": None, "samples": done * config.batch_size}
-  pace = progress.Pace(total_samples)
+  rates, pace = progress.Rate(done * config.batch_size), progress.Pace(total_samples)
 
   def on_chunk(c: runner.Chunk) -> bool:
     """Progress line, metrics files and sinks; on a non-finite run, its report and a halt."""
     now, samples = time.perf_counter(), int(c.metrics["samples"][-1])
-    if last["t"] is None:  # this chunk compiled the program: its pace is not the run's
-      rate, compile_note = float("nan"), f"  (first chunk incl. compile: {now - run.t0:.1f} s)"
+    rate, compile_note = rates.tick(samples, now), ""
+    if pace.since is None:  # this chunk compiled the program: its pace is not the run's (rate: NaN)
+      compile_note = f"  (first chunk incl. compile: {now - run.t0:.1f} s)"
       pace.start(samples, now)
-    else:
-      rate, compile_note = (samples - last["samples"]) / (now - last["t"]), ""
-    last.update(t=now, samples=samples)
     left = pace.left(samples, now)
     mask = int(c.metrics["nonfinite"][-1])
     if mask:

@@ -70,3 +70,29 @@ def test_the_committed_evidence_gives_the_documented_verdicts(name, verdict):
     doc = json.load(f)
   result = fidelity.gate(doc["played"]["fast"], doc["played"]["gym"], doc["tolerance"])
   assert result["pass"] is verdict is doc["pass"]
+
+
+def test_variant_edits_change_what_they_say():
+  """The --variants diagnosis: halfdt halves the timestep at twice the frame skip (Gym's dt kept),
+  implicitfast / euler set the integrator, nodamp and newtonI_L edit the options, an unknown edit fails."""
+  pytest.importorskip("gymnasium")
+  import mujoco
+
+  import envs_mjx
+  from focops_jax import gym_backend
+
+  task = envs_mjx.make("ant-speed", wrap=False)
+  env = gym_backend.make_gym_env("ant-speed", task, "shipped")
+  try:
+    dt = env.dt
+    fidelity.apply_variant(env, "implicitfast,halfdt,newton3_8", None)
+    assert env.model.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    assert (env.model.opt.timestep, env.frame_skip, env.dt) == (0.005, 10, dt)
+    assert (env.model.opt.iterations, env.model.opt.ls_iterations) == (3, 8)
+    fidelity.apply_variant(env, "euler,nodamp", None)
+    assert env.model.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
+    assert env.model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_EULERDAMP
+    with pytest.raises(ValueError, match="unknown edit 'rk2'"):
+      fidelity.apply_variant(env, "rk2", None)
+  finally:
+    env.close()

@@ -6,6 +6,7 @@ steps swimmer-speed (the cheapest compile) and `-m slow` the other seven tasks.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import re
 
@@ -70,6 +71,10 @@ def test_candidate_is_fast_where_the_gate_passed_and_selectable_where_it_failed(
   assert tuple(profiles) == PHYSICS
   candidate = profiles["candidate"]
   assert candidate.integrator == "euler" and not candidate.eulerdamp and candidate.solver_iterations == 2
+  if task.startswith("ant"):  # the one task with a second candidate (docs/envs.md)
+    assert profiles["candidate2"] == dataclasses.replace(candidate, solver_iterations=3, substeps=2)
+  else:
+    assert profiles["candidate2"] == candidate
   if task in FAST_IS_GYM:
     assert profiles["fast"] == profiles["gym"] != candidate
   else:
@@ -114,6 +119,25 @@ def test_fast_prunes_collisions_it_measured_as_unused():
     assert len(colliding_pairs(candidate.apply(model))) == pairs
 
 
+def test_substeps_halve_the_timestep_and_keep_the_control_step():
+  """Ant's second candidate integrates at 0.005 s with 10 substeps: Gym's dt (0.05 s) and so its velocities
+  (finite differences over dt), rewards and costs keep their meaning."""
+  gym, candidate2 = (envs_mjx.make("ant-speed", wrap=False, physics=p) for p in ("gym", "candidate2"))
+  assert candidate2.mj_model.opt.timestep == gym.mj_model.opt.timestep / 2 == 0.005
+  assert (gym._n_frames, candidate2._n_frames) == (5, 10)
+  assert candidate2.dt == gym.dt and candidate2._dt == gym._dt == pytest.approx(0.05, abs=1e-15)
+  assert (candidate2.config.solver_iterations, candidate2.config.ls_iterations) == (3, 8)
+  assert len(colliding_pairs(candidate2.mj_model)) == 5
+  hopper = envs_mjx.make("hopper-speed", wrap=False, physics="candidate2")  # no second candidate: the first
+  assert hopper.config.physics_profile == envs_mjx.make_config("hopper-speed", physics="candidate").physics_profile
+  with pytest.raises(ValueError, match="substeps must be a positive int, got 0"):
+    PhysicsProfile(substeps=0)
+  from envs_mjx.physics import task_profiles
+
+  with pytest.raises(ValueError, match="candidate2_passed without a candidate2"):
+    task_profiles(PhysicsProfile(), PhysicsProfile(integrator="euler"), False, candidate2_passed=True)
+
+
 def test_explicit_solver_caps_win_over_the_profile():
   config = envs_mjx.make_config("hopper-speed", physics="fast", solver_iterations=2, ls_iterations=6)
   assert (config.solver_iterations, config.ls_iterations) == (2, 6)
@@ -122,14 +146,14 @@ def test_explicit_solver_caps_win_over_the_profile():
 
 
 def test_unknown_profile_and_bad_profiles_fail_clearly():
-  with pytest.raises(ValueError, match=r"physics must be one of \('gym', 'fast', 'candidate'\), got 'fastest'"):
+  with pytest.raises(ValueError, match=r"physics must be one of \('gym', 'fast', 'candidate', 'candidate2'\), got 'fastest'"):
     envs_mjx.make_config("hopper-speed", physics="fastest")
   with pytest.raises(ValueError, match="integrator must be None or one of"):
     PhysicsProfile(integrator="pgs")
   model = mujoco.MjModel.from_xml_path(envs_mjx.base.gymnasium_asset("hopper.xml"))
   with pytest.raises(ValueError, match=r"floor_geoms \['shoe'\] are not robot geoms.*foot_geom"):
     keep_only_floor_contacts(model, ("foot_geom", "shoe"))
-  assert PHYSICS == ("gym", "fast", "candidate")
+  assert PHYSICS == ("gym", "fast", "candidate", "candidate2")
 
 
 def test_train_config_records_physics_and_refuses_it_for_probe_envs():

@@ -1,6 +1,7 @@
 """Sweeps: a vmapped grid equals its runs made one by one, compiles once, and writes tidy results."""
 
 import csv
+import math
 import os
 
 import jax
@@ -170,3 +171,7 @@ def test_time_left_is_paced_from_the_clock_start():
   pace.start(200, now=10.0)                                                # the compile chunk is behind it
   assert pace.left(600, now=30.0) == pytest.approx(20.0)                    # 400 in 20 s, 400 to go
   assert [progress.format_seconds(s) for s in (None, 42.4, 185, 3720)] == ["?", "42 s", "3 min 05 s", "1 h 02 min"]
+  rates = progress.Rate(done=100)                                          # a resumed run starts at 100
+  assert math.isnan(rates.tick(300, now=5.0))                              # nothing timed before the first tick
+  assert rates.tick(700, now=7.0) == pytest.approx(200.0)                  # 400 in 2 s
+  assert math.isnan(rates.tick(900, now=7.0))                              # no time passed
