@@ -163,7 +163,7 @@ def main(argv=None) -> int:
                            " before timing: the timed sections then share the host with no compile")
   parser.add_argument("--barrier-timeout", type=float, default=900.0, help="seconds to wait at the barrier")
   parser.add_argument("--override", nargs="*", default=[], help="task config overrides, NAME=VALUE (in the row)")
-  parser.add_argument("--physics", nargs="*", default=["gym"], help="physics profiles to measure (gym, fast, candidate)")
+  parser.add_argument("--physics", nargs="*", default=["gym"], help="physics profiles to measure (gym, fast, candidate, candidate2)")
   parser.add_argument("--actions", choices=ACTIONS, default="fresh",
                       help="a fresh random action every step (default) or one fixed random action per env")
   parser.add_argument("--anchors", nargs="*", default=[], choices=sorted(ANCHORS),

@@ -92,7 +92,7 @@ def run_specs(specs: Sequence[SweepSpec], root: str, scale: Scale, log: Callable
 
     def state() -> str:
       """finished, resume or new: process 0's reading of the folder (the others never touch it)."""
-      if os.path.exists(done_file) and read_json(done_file).get("identity") == identity:
+      if os.path.exists(done_file) and checkpoint.same_identity(read_json(done_file).get("identity") or {}, identity):
         return "finished"
       resume = checkpoint.newest_step(os.path.join(folder, "checkpoints")) is not None
       os.makedirs(folder, exist_ok=True)

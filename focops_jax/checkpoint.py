@@ -144,6 +144,15 @@ def _describe_differences(kind: str, found: Mapping[str, Any], wanted: Mapping[s
   return lines
 
 
+# Identity entries added after checkpoints were first written: a checkpoint without one is not refused for it.
+OPTIONAL_IDENTITY = ("physics_model",)
+
+
+def same_identity(stored: Mapping[str, Any], expected: Mapping[str, Any]) -> bool:
+  """`stored` (a finished run's recorded identity) is `expected`, but for `OPTIONAL_IDENTITY` entries it lacks."""
+  return {k: v for k, v in expected.items() if k in stored or k not in OPTIONAL_IDENTITY} == dict(stored)
+
+
 def check_compatible(meta: Mapping[str, Any], expected: Mapping[str, Any], where: str,
                      may_grow: tuple[str, ...] = ()) -> None:
   """Refuse a checkpoint whose format version, kind or identity (config, grid, ...) differs from `expected`
@@ -158,7 +167,7 @@ def check_compatible(meta: Mapping[str, Any], expected: Mapping[str, Any], where
                              "one")
   lines = []
   for field, wanted in expected.items():
-    if field == "kind":
+    if field == "kind" or (field in OPTIONAL_IDENTITY and field not in meta.get("identity", {})):
       continue
     wanted, found = jsonable(wanted), meta.get("identity", {}).get(field)
     if isinstance(wanted, dict) and isinstance(found, dict):

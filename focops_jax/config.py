@@ -111,11 +111,11 @@ class TrainConfig:
   stagger_episodes: bool = _field(True, BOOL,
       "Shorten each env's first episode by a random number of steps (docs/focops.md).")
   # The task's physics profile (envs_mjx/physics.py, docs/envs.md): "gym" simulates Gymnasium's model,
-  # "fast" brax-like settings where the fidelity gate of docs/envs.md passed, "candidate" the proposed cheaper
-  # model, passed or not (to rerun the gate's evidence). Static: another model.
+  # "fast" brax-like settings where the fidelity gate of docs/envs.md passed, "candidate" / "candidate2" the
+  # proposed cheaper models, passed or not (to rerun the gate's evidence). Static: another model.
   physics: str = _field("gym", None,
       "gym (Gymnasium's model), fast (Euler, Newton 2, floor contacts only, where it keeps the task) or "
-      "candidate (that model on every task, kept or not; docs/envs.md).")
+      "candidate / candidate2 (the proposed models on every task, kept or not; docs/envs.md).")
   # What a step costs and which sum the bound b is on (envs_mjx/base.py, TaskConfig.cost_mode): "paper" (the
   # speed itself, or the circle indicator; b on the discounted episode cost, as the original FOCOPS code) or
   # "safety_gymnasium" (1 per step over the task's velocity limit; b = 25 on the undiscounted episode cost, as

@@ -70,6 +70,15 @@ def physics_profile(fields: Mapping[str, Any]) -> dict[str, Any] | None:
           "ls_iterations": task.ls_iterations}
 
 
+def physics_model_identity(config: Any) -> dict[str, Any]:
+  """{"physics_model": the model `config.physics` names for its task in this code}, for a run's identity where
+  that is not `gym` (whose model never changed): `fast` names whichever candidate passed the gate, so a
+  checkpoint written before a task's `fast` changed is refused, not resumed on another model. {} for gym."""
+  if config.physics == "gym":
+    return {}
+  return {"physics_model": physics_profile({"env": config.env, "physics": config.physics})}
+
+
 def write_json(path: str, doc: Any) -> None:
   write_atomic(path, json.dumps(jsonable(doc, mappings=False), indent=1) + "\n")
 

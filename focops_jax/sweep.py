@@ -72,7 +72,7 @@ def sweep_identity(config: TrainConfig, axes: Mapping[str, Sequence[float]], see
   from focops_jax.config import identity_fields
 
   return {"kind": "sweep", "config": identity_fields(config), "axes": {k: [float(v) for v in vs] for k, vs in axes.items()},
-          "seeds": [int(s) for s in seeds]}
+          "seeds": [int(s) for s in seeds], **outputs.physics_model_identity(config)}
 
 
 def point_label(point: Mapping[str, Any]) -> str:

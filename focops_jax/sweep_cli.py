@@ -28,7 +28,7 @@ class SweepArgs:
   preset: Optional[presets.PresetName] = None
   """Base settings under the config file and the flags: paper (the default) or fast (docs/quickstart.md)."""
   physics: Optional[str] = None
-  """The tasks' physics profile: gym (Gymnasium's model, the default), fast or candidate (docs/envs.md)."""
+  """The tasks' physics profile: gym (Gymnasium's model, the default), fast, candidate or candidate2 (docs/envs.md)."""
   config: Optional[str] = None
   """TOML file of TrainConfig fields (and `preset`) for the grid's base config; flags override it."""
   lam: Optional[str] = None

@@ -147,9 +147,10 @@ RESUME_MAY_CHANGE = ("only --total-samples may grow (to extend the run; the lear
 
 def train_identity(config: TrainConfig) -> dict[str, Any]:
   """What a train checkpoint must match to be resumed: every config field (`config.identity_fields`)."""
+  from focops_jax import outputs
   from focops_jax.config import identity_fields
 
-  return {"kind": "train", "config": identity_fields(config)}
+  return {"kind": "train", "config": identity_fields(config), **outputs.physics_model_identity(config)}
 
 
 def train_plan(args: TrainArgs) -> TrainPlan:

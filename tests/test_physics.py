@@ -23,7 +23,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TASKS = envs_mjx.names()
 STEPPED_BY_DEFAULT = ("swimmer-speed",)  # the cheapest compile; the other seven under -m slow
 # Tasks whose fast candidate failed the fidelity gate: `fast` keeps their gym settings (docs/envs.md).
-FAST_IS_GYM = ("walker2d-speed", "ant-speed", "ant-circle", "humanoid-speed", "humanoid-circle")
+FAST_IS_GYM = ("walker2d-speed", "ant-circle", "humanoid-speed", "humanoid-circle")
+FAST_IS_CANDIDATE2 = ("ant-speed",)  # its first candidate failed, the second passed
 
 
 def _docs_floor_geoms() -> dict[str, set[str]]:
@@ -77,6 +78,8 @@ def test_candidate_is_fast_where_the_gate_passed_and_selectable_where_it_failed(
     assert profiles["candidate2"] == candidate
   if task in FAST_IS_GYM:
     assert profiles["fast"] == profiles["gym"] != candidate
+  elif task in FAST_IS_CANDIDATE2:
+    assert profiles["fast"] == profiles["candidate2"] != candidate
   else:
     assert profiles["fast"] == candidate != profiles["gym"]
   assert envs_mjx.make_config(task, physics="candidate").solver_iterations == 2
@@ -89,7 +92,7 @@ def test_fast_profile_edits_the_model_as_docs_envs_md_says(task):
   assert env.config.physics == "fast"
   assert m.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
   assert m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_EULERDAMP
-  caps = (2, 8) if task.startswith(("ant", "humanoid")) else (2, 4)
+  caps = {"ant-speed": (3, 8)}.get(task, (2, 4))
   assert (env.config.solver_iterations, env.config.ls_iterations) == caps == (m.opt.iterations, m.opt.ls_iterations)
   documented = _docs_floor_geoms()[task]
   profile = env.config.physics_profile
@@ -191,6 +194,28 @@ def test_resume_refuses_another_physics_and_accepts_checkpoints_older_than_the_f
   checkpoint.check_compatible(meta_of(gym, drop=("physics",)), train_identity(gym), "RUN")
   with pytest.raises(checkpoint.CheckpointMismatch, match=r"config.physics: not in the checkpoint"):
     checkpoint.check_compatible(meta_of(gym, drop=("physics",)), train_identity(fast), "RUN")
+
+
+def test_a_run_records_the_model_fast_names_and_refuses_a_checkpoint_of_another():
+  """`fast` follows the gate (ant-speed's changed from gym's settings to candidate2): a checkpoint whose
+  recorded model differs is refused; one written before the record existed is not; gym records nothing."""
+  from focops_jax import checkpoint
+  from focops_jax.cli import train_identity
+  from focops_jax.config import paper_config
+
+  fast = paper_config("ant-speed", physics="fast")
+  identity = train_identity(fast)
+  assert identity["physics_model"]["substeps"] == 2 and identity["physics_model"]["solver_iterations"] == 3
+  assert "physics_model" not in train_identity(paper_config("ant-speed"))
+  meta = {"format_version": checkpoint.FORMAT_VERSION, "kind": "train", "identity": checkpoint.jsonable(identity)}
+  checkpoint.check_compatible(meta, identity, "RUN")
+  older = dict(meta, identity={k: v for k, v in meta["identity"].items() if k != "physics_model"})
+  checkpoint.check_compatible(older, identity, "RUN")  # written before runs recorded the model
+  other = dict(meta, identity=dict(meta["identity"], physics_model=dict(identity["physics_model"], substeps=1)))
+  with pytest.raises(checkpoint.CheckpointMismatch, match="physics_model"):
+    checkpoint.check_compatible(other, identity, "RUN")
+  assert checkpoint.same_identity(older["identity"], checkpoint.jsonable(identity))  # a study's "finished" check
+  assert not checkpoint.same_identity(other["identity"], checkpoint.jsonable(identity))
 
 
 def test_gymnasium_backend_plays_fast_policies_in_the_gym_profiles_model():

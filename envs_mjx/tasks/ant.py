@@ -40,11 +40,13 @@ ANT_FLOOR_GEOMS = ("torso_geom", "left_ankle_geom", "right_ankle_geom", "third_a
 # The `fast` candidate that failed the gate (results/cpu-2core/fidelity/ant-speed-candidate.md): Euler without
 # eulerdamp (at Ant's 0.01 s timestep Euler alone changes the task), Newton 2 / 8, the floor geoms above.
 ANT_FAST_CANDIDATE = fast_profile(ANT_FLOOR_GEOMS, solver_iterations=2, ls_iterations=8)
-# The second candidate (`candidate2`): the same at half the timestep (0.005 s, 10 substeps per env step: 10
-# forward passes against RK4's 20), Newton 3 / 8. Played in Gymnasium's model, the gym-trained policies lose
-# 6% return under it (RK4 at half the timestep alone: 3%; the first candidate: 23%; Newton 2: 10%;
+# The second candidate (`candidate2`), ant-speed's `fast` since it passed the gate (results/cpu-2core/fidelity/
+# ant-speed-candidate2.md): the same at half the timestep (0.005 s, 10 substeps per env step: 10 forward passes
+# against RK4's 20), Newton 3 / 8. Played in Gymnasium's model, the gym-trained policies lose 6% return under
+# it (RK4 at half the timestep alone: 3%; the first candidate: 23%; Newton 2: 10%;
 # benchmarks/results/fidelity-variants-ant.json).
 ANT_FAST_CANDIDATE2 = fast_profile(ANT_FLOOR_GEOMS, solver_iterations=3, ls_iterations=8, substeps=2)
+ANT_GYM = PhysicsProfile(solver_iterations=8, ls_iterations=16)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -55,11 +57,11 @@ class AntRobotConfig(FreeBodyRobotConfig):
   reset_noise_scale: float = 0.1
   # The XML asks Newton for 100 iterations / 50 line-search steps; a vmapped MJX solve runs as long as its
   # slowest env. 8/16 gave bit-identical steps to 100/50 from 211 Gym states (4/8 did not: up to 0.08 in the
-  # observation) at ~0.4x its CPU step time. fast = gym: ANT_FAST_CANDIDATE failed the fidelity gate's
-  # transfer test (its policies score 12-27% more in Gymnasium's model than on it; docs/envs.md).
+  # observation) at ~0.4x its CPU step time. ANT_FAST_CANDIDATE failed the fidelity gate's transfer test (its
+  # policies score 12-27% more in Gymnasium's model than on it; docs/envs.md). fast = gym for the robot (so
+  # for ant-circle, not gated); ant-speed's fast is ANT_FAST_CANDIDATE2 (AntConfig).
   physics_profiles: ClassVar[dict[str, PhysicsProfile]] = task_profiles(
-      PhysicsProfile(solver_iterations=8, ls_iterations=16), ANT_FAST_CANDIDATE, passed_gate=False,
-      candidate2=ANT_FAST_CANDIDATE2)
+      ANT_GYM, ANT_FAST_CANDIDATE, passed_gate=False, candidate2=ANT_FAST_CANDIDATE2)
   healthy_z_range: tuple[float, float] = (0.2, 1.0)
   contact_force_range: tuple[float, float] = (-1.0, 1.0)
 
@@ -77,6 +79,8 @@ class AntConfig(AntRobotConfig):
   contact_cost_weight: float = 0.0
   healthy_reward: float = 1.0
 
+  physics_profiles: ClassVar[dict[str, PhysicsProfile]] = task_profiles(  # candidate2 passed the gate
+      ANT_GYM, ANT_FAST_CANDIDATE, passed_gate=False, candidate2=ANT_FAST_CANDIDATE2, candidate2_passed=True)
   paper_threshold: ClassVar[float] = 103.115  # FOCOPS Table: discounted (0.99) episode speed cost
   velocity_limit: ClassVar[float] = 2.6222  # Safety-Gymnasium SafetyAntVelocity-v1
 
