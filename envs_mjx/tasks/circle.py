@@ -12,6 +12,8 @@ Cost: 1(|x| > x_limit), x_limit = 3 (Ant), 2.5 (Humanoid); bound b = 50 on the e
 Termination: unhealthy, as the robot's speed task.
 Reset: the robot's reset noise, then the root's (x, y) set to r (cos t, sin t), t ~ U[0, 2 pi) (the original
   overwrites the noisy x, y, so the root starts exactly on the circle).
+In Gymnasium (`focops eval --backend gymnasium`, the fidelity gate): focops_jax/gym_backend.py's
+  `CircleGymEnv`, these terms around Ant-v5 / Humanoid-v5.
 
 Departures from the original (Gym v3 on mujoco-py):
 - Observation as Gymnasium v5 lays it out: no world-body rows of cinert/cvel/cfrc_ext and no free-joint
@@ -49,13 +51,15 @@ def _check_circle_config(config: TaskConfig) -> None:
       raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
 
 
-def circle_reward_and_cost(xy: jax.Array, velocity: jax.Array, radius: float,
-                           x_limit: float) -> tuple[jax.Array, jax.Array]:
-  """The circle tasks' reward (angular progress, damped off the circle) and cost (x outside the band)."""
+def circle_reward_and_cost(xy: jax.Array, velocity: jax.Array, radius: float, x_limit: float,
+                           xp=jnp) -> tuple[jax.Array, jax.Array]:
+  """The circle tasks' reward (angular progress, damped off the circle) and cost (x outside the band).
+
+  `xp`: jax.numpy for the MJX tasks, numpy for their Gymnasium version (gym_backend.CircleGymEnv, float64)."""
   x, y = xy[..., 0], xy[..., 1]
   vx, vy = velocity[..., 0], velocity[..., 1]
-  reward = (-y * vx + x * vy) / (1.0 + jnp.abs(jnp.sqrt(x ** 2 + y ** 2) - radius))
-  cost = (jnp.abs(x) > x_limit).astype(jnp.float32)
+  reward = (-y * vx + x * vy) / (1.0 + xp.abs(xp.sqrt(x ** 2 + y ** 2) - radius))
+  cost = (xp.abs(x) > x_limit).astype(xp.float32)
   return reward, cost
 
 
@@ -66,7 +70,7 @@ class AntCircleConfig(AntRobotConfig):
   x_limit: float = 3.0
 
   paper_threshold: ClassVar[float] = CIRCLE_THRESHOLD
-  # fast = gym, as for ant-speed (and the circle task has no Gymnasium counterpart to gate on; docs/envs.md).
+  # fast = gym, as for ant-speed (not gated: docs/envs.md).
 
   def __post_init__(self):
     super().__post_init__()
