@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from focops_jax import checkpoint, cli, envs, evaluate, gym_backend, outputs, probe_envs, rollout, stats, video
-from focops_jax.config import paper_config
+from focops_jax.config import is_circle_task, paper_config
 from focops_jax.networks import Networks
 
 TINY_FLAGS = ["--num-envs", "2", "--unroll-length", "16", "--minibatch-size", "16", "--num-epochs", "2"]
@@ -220,7 +220,8 @@ def test_bad_eval_input_fails_early_with_exit_code_2(case, argv, message, probe_
 
 # ---- Gymnasium's cost rule is the task's ----
 
-@pytest.mark.parametrize("name", sorted(gym_backend.GYM_IDS))
+# the circle tasks' cost comes with CircleGymEnv's step (tests/test_parity_3d.py, and below)
+@pytest.mark.parametrize("name", [name for name in sorted(gym_backend.GYM_IDS) if not is_circle_task(name)])
 @pytest.mark.parametrize("cost_mode", ["paper", "safety_gymnasium"])
 def test_gymnasium_cost_rule_is_the_tasks_own(name, cost_mode):
   """The Gymnasium runner's per-step cost from (vx, vy) equals what the task's own JAX code returns."""
@@ -237,6 +238,61 @@ def test_gymnasium_cost_rule_is_the_tasks_own(name, cost_mode):
       expected = task._task_terms(None, action, None, velocity, jnp.float32(1.0), None)[1]
     cost = gym_backend.step_cost(task, {"x_velocity": vx, "y_velocity": vy})
     assert cost == pytest.approx(float(expected), rel=1e-6, abs=1e-6), (vx, vy)
+
+
+# ---- the circle tasks in Gymnasium: reset and discounted cost (no MJX compile) ----
+
+@pytest.mark.parametrize("name", ["ant-circle", "humanoid-circle"])
+def test_circle_gym_reset_puts_the_root_on_the_circle(name):
+  """CircleGymEnv's reset: the robot's reset noise, then the root's x, y at radius r and a uniform angle that
+  the seed draws (the same seed, the same start); x, y lead the observation."""
+  import scipy.stats
+
+  import envs_mjx
+
+  task = envs_mjx.make(name, wrap=False)
+  env = gym_backend.make_gym_env(name, task, "matched")
+  noise = task.config.reset_noise_scale
+  angles = []
+  for seed in range(200):
+    obs, _ = env.reset(seed=seed)
+    qpos = env.data.qpos
+    assert np.hypot(qpos[0], qpos[1]) == pytest.approx(task.config.circle_radius, rel=1e-12)
+    np.testing.assert_array_equal(obs[:2], qpos[:2])
+    assert np.all(np.abs(qpos[2:] - env.model.qpos0[2:]) <= noise)  # the robot's own noise on the rest
+    angles.append(np.arctan2(qpos[1], qpos[0]))
+  assert scipy.stats.kstest(np.mod(angles, 2 * np.pi) / (2 * np.pi), "uniform").pvalue > 1e-3
+  assert np.std(np.asarray(env.data.qvel)) > 0.1 * noise  # the qvel noise is kept too
+  start = env.reset(seed=7)[0]
+  np.testing.assert_array_equal(env.reset(seed=7)[0], start)
+  env.close()
+
+
+def test_circle_gym_episodes_discount_the_cost_by_0995():
+  """run_gym_episodes on ant-circle with the task's cost_discount (0.995, G.2.2): an ant started at x = r = 10,
+  far past x_limit = 3, and held still (zero actions) pays 1 every step, so the discounted cost is
+  sum_t 0.995^t (26.0 at 0.99, 27.9 at 0.995 over 30 steps)."""
+  import envs_mjx
+  from focops_jax.numpy_policy import NumpyPolicy
+
+  task = envs_mjx.make("ant-circle", wrap=False)
+  env = gym_backend.make_gym_env("ant-circle", task, "matched")
+  obs_size, action_size = int(task.observation_size), int(task.action_size)
+  still = NumpyPolicy(hidden=(), mean_layer=(np.zeros((obs_size, action_size), np.float32),
+                                             np.zeros(action_size, np.float32)),
+                      log_std=np.zeros(action_size, np.float32), obs_mean=np.zeros(obs_size, np.float32),
+                      obs_std=np.ones(obs_size, np.float32), obs_clip=5.0)
+  qpos = env.model.qpos0.copy()
+  qpos[:2] = task.config.circle_radius, 0.0
+  initial = {"qpos": qpos[None], "qvel": np.zeros((1, env.model.nv))}
+  steps, gamma = 30, task.config.cost_discount
+  assert gamma == 0.995
+  out = gym_backend.run_gym_episodes(task, env, still, seeds=[0], episodes=1, stochastic=False,
+                                     episode_length=steps, cost_discount=gamma, initial=initial)
+  env.close()
+  assert out["length"][0] == steps and not out["terminated"][0]
+  assert out["cost"][0] == steps
+  assert out["discounted_cost"][0] == pytest.approx((1 - gamma ** steps) / (1 - gamma), rel=1e-12)
 
 
 # ---- hopper-speed: Gymnasium side by side, a video, the cost plot (one MJX compile) ----
