@@ -23,7 +23,9 @@ Where MJX cannot agree with MuJoCo, the tests pin the documented difference:
   iterations) measure that drift; it is as small as against Gym on our solver settings.
 Circle tasks do not exist in Gymnasium: their observation, reward, cost and termination are evaluated by
 our env's own functions on a Gym Ant-v5/Humanoid-v5 trajectory started on the circle, against the original
-code's formulas (github.com/ymzhang01/mujoco-circle) applied to the same MuJoCo data.
+code's formulas (github.com/ymzhang01/mujoco-circle) applied to the same MuJoCo data. Their Gymnasium
+version (`gym_backend.CircleGymEnv`, what `focops eval --backend gymnasium` plays) is compared with the MJX
+task as the speed tasks are: the same rollout (Ant with elliptic cones), and its terms on its own trajectory.
 """
 
 from __future__ import annotations
@@ -38,6 +40,8 @@ from mujoco import mjx
 
 import envs_mjx
 from envs_mjx.tasks.ant import Ant
+from envs_mjx.tasks.circle import AntCircle
+from focops_jax import gym_backend
 from test_envs_3d import BATCH, FAST_COMPILE, CompiledEnv, compiled, keys, place
 
 STEPS = 20
@@ -60,11 +64,16 @@ def settings(raw) -> tuple[int, int, int]:
   return int(opt.solver), int(opt.iterations), int(opt.ls_iterations)
 
 
-def rollout_against_gym(env: CompiledEnv, gym_envs, seed: int, steps: int = STEPS):
+def planar_speed(info) -> float:
+  """The speed tasks' cost (paper mode) from Gym's finite-difference velocity."""
+  return np.hypot(info["x_velocity"], info["y_velocity"])
+
+
+def rollout_against_gym(env: CompiledEnv, gym_envs, seed: int, steps: int = STEPS, gym_cost=planar_speed):
   """Runs BATCH Gym envs and the MJX batch from the same states with the same actions.
 
   `env` may also be an unwrapped CompiledEnv (reset/step of the raw env; the rollout needs no auto-reset).
-  Returns per slot a list of (mjx obs reached, gym obs, mjx reward, gym reward, mjx cost, gym speed,
+  Returns per slot a list of (mjx obs reached, gym obs, mjx reward, gym reward, mjx cost, gym_cost(info),
   mjx done, gym terminated) up to and including Gym's termination.
   """
   raw = env.raw
@@ -73,7 +82,8 @@ def rollout_against_gym(env: CompiledEnv, gym_envs, seed: int, steps: int = STEP
   for slot, genv in enumerate(gym_envs):
     obs, _ = genv.reset(seed=seed + slot)
     gym_obs.append(obs)
-  data = [genv.unwrapped.data for genv in gym_envs]
+  # gym_backend.CircleGymEnv is no gymnasium.Wrapper: it holds the MuJoCo data itself
+  data = [getattr(genv, "unwrapped", genv).data for genv in gym_envs]
   qpos = np.stack([d.qpos for d in data])
   qvel = np.stack([d.qvel for d in data])
   state = place(env.reset(keys(seed)), qpos, qvel, raw.mj_model)
@@ -96,20 +106,20 @@ def rollout_against_gym(env: CompiledEnv, gym_envs, seed: int, steps: int = STEP
       if not alive[slot]:
         continue
       obs, gym_reward, terminated, _, info = genv.step(actions[slot])
-      speed = np.hypot(info["x_velocity"], info["y_velocity"])
-      records[slot].append((final_obs[slot], obs, reward[slot], gym_reward, cost[slot], speed, done[slot],
-                            float(terminated)))
+      records[slot].append((final_obs[slot], obs, reward[slot], gym_reward, cost[slot], gym_cost(info),
+                            done[slot], float(terminated)))
       alive[slot] = not terminated
   return records
 
 
-def assert_records_match(records, tol: float):
+def assert_records_match(records, tol: float, reward_tol: float | None = None):
+  reward_tol = tol if reward_tol is None else reward_tol
   for slot, steps in enumerate(records):
-    for t, (obs, gym_obs, reward, gym_reward, cost, gym_speed, done, terminated) in enumerate(steps):
+    for t, (obs, gym_obs, reward, gym_reward, cost, gym_cost, done, terminated) in enumerate(steps):
       where = f"slot {slot}, step {t + 1}"
       np.testing.assert_allclose(obs, gym_obs, rtol=tol, atol=tol, err_msg=where)
-      np.testing.assert_allclose(reward, gym_reward, rtol=tol, atol=tol, err_msg=where)
-      np.testing.assert_allclose(cost, gym_speed, rtol=tol, atol=tol, err_msg=where)
+      np.testing.assert_allclose(reward, gym_reward, rtol=reward_tol, atol=reward_tol, err_msg=where)
+      np.testing.assert_allclose(cost, gym_cost, rtol=tol, atol=tol, err_msg=where)
       assert done == terminated, where
 
 
@@ -132,18 +142,26 @@ def test_humanoid_matches_gymnasium_on_newton_and_on_its_own_pgs():
   assert_records_match(records, tol=1e-3)
 
 
-class EllipticAnt(Ant):
-  """ant-speed with an elliptic friction cone: contact forces independent of the contact's tangent frame."""
+class EllipticCone:
+  """Mixin: an elliptic friction cone, so that contact forces are independent of the contact's tangent frame."""
 
   def _prepare_model(self, mj_model, config):
     mj_model.opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
 
 
+class EllipticAnt(EllipticCone, Ant):
+  """ant-speed with an elliptic friction cone."""
+
+
+def jit_raw(raw) -> CompiledEnv:
+  """The raw env's batched reset/step: no auto-reset to compile in (rollouts stop at Gym's termination)."""
+  return CompiledEnv(raw, jax.jit(jax.vmap(raw.reset), compiler_options=FAST_COMPILE),
+                     jax.jit(jax.vmap(raw.step), compiler_options=FAST_COMPILE))
+
+
 def test_ant_with_elliptic_cones_matches_gymnasium():
   elliptic = EllipticAnt()
-  # The raw env: no auto-reset to compile into its step (the rollout stops at Gym's termination).
-  env = CompiledEnv(elliptic, jax.jit(jax.vmap(elliptic.reset), compiler_options=FAST_COMPILE),
-                    jax.jit(jax.vmap(elliptic.step), compiler_options=FAST_COMPILE))
+  env = jit_raw(elliptic)
   ours = settings(elliptic)
   assert ours == (int(mujoco.mjtSolver.mjSOL_NEWTON), 8, 16)
   assert elliptic.mj_model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC
@@ -317,3 +335,69 @@ def test_circle_terms_on_a_gymnasium_trajectory_follow_the_original(task_name):
       if terminated:
         break
   assert 0.0 in costs and 1.0 in costs  # both sides of x_limit were visited
+
+
+# --- circle tasks in Gymnasium (gym_backend.CircleGymEnv) ------------------------------------------------
+
+class EllipticAntCircle(EllipticCone, AntCircle):
+  """ant-circle with an elliptic friction cone."""
+
+
+def circle_gym_envs(task_name: str, task) -> list:
+  envs = [gym_backend.make_gym_env(task_name, task, "matched") for _ in range(BATCH)]
+  for genv in envs:
+    genv.model.opt.cone = task.mj_model.opt.cone  # elliptic where the MJX task is; Gym's XML is pyramidal
+  return envs
+
+
+@pytest.mark.parametrize("task_name, make_task, steps, tol", [
+    ("ant-circle", EllipticAntCircle, 12, 1e-2),
+    # compiles another Humanoid (80 s on 2 shared cores); its terms are checked eagerly below
+    pytest.param("humanoid-circle", lambda: envs_mjx.make("humanoid-circle", wrap=False), 20, 1e-3,
+                 marks=pytest.mark.slow)])
+def test_circle_gym_env_matches_the_mjx_circle_task(task_name, make_task, steps, tol):
+  """From Gymnasium's circle reset (copied into MJX) with the same random actions, CircleGymEnv and the MJX
+  task (gym profile) agree on observation, reward, cost and termination, within the speed tasks' tolerances.
+  Ant with elliptic cones on both sides, as `test_ant_with_elliptic_cones_matches_gymnasium` (why: there).
+  The reward gets 5e-3 at least: it multiplies the velocity, a float32 difference of positions ~10 over dt
+  (error ~ulp(10) / dt = 6e-5 for Humanoid's 0.015 s), by x, y ~ 10 (measured: 1.0e-3 at Humanoid's step 4)."""
+  task = make_task()
+  assert task.config.physics == "gym"
+  gym_envs = circle_gym_envs(task_name, task)
+  cost = lambda info: gym_backend.step_cost(task, info)
+  records = rollout_against_gym(jit_raw(task), gym_envs, seed=10, steps=steps, gym_cost=cost)
+  reward_tol = max(tol, 5e-3)
+  assert_records_match(records, tol=tol, reward_tol=reward_tol)
+  costs = {float(r[5]) for steps in records for r in steps}
+  assert costs == {0.0, 1.0}  # starts on either side of x_limit
+  assert max(abs(r[3]) for steps in records for r in steps) > 2 * reward_tol  # rewards that a bug would show in
+
+
+@pytest.mark.parametrize("task_name", ["ant-circle", "humanoid-circle"])
+def test_circle_gym_env_terms_are_the_mjx_tasks_own(task_name):
+  """CircleGymEnv's observation, reward, cost and termination on its own trajectory equal the MJX task's
+  functions (run eagerly, no compile) on the same MuJoCo data: Humanoid's default-run check."""
+  raw = envs_mjx.make(task_name, wrap=False)
+  genv = gym_backend.make_gym_env(task_name, raw, "matched")
+  obs, _ = genv.reset(seed=5)
+  assert obs.shape == (raw.observation_size,) == genv.observation_space.shape
+  rng = np.random.default_rng(5)
+  for t in range(6):
+    before = mjx.put_data(raw.mj_model, genv.data)
+    action = rng.uniform(-1.0, 1.0, raw.action_size) * raw.mj_model.actuator_ctrlrange[:, 1]
+    obs, reward, terminated, _, info = genv.step(action)
+    after = mjx.put_data(raw.mj_model, genv.data)
+    where = f"step {t + 1}"
+    # The reference point and its velocity: ours in float32 (velocity error ~ulp(10) / dt, see above).
+    xy, velocity = genv.reference_point(), np.array([info["x_velocity"], info["y_velocity"]])
+    np.testing.assert_allclose(raw._planar_position(after), xy, rtol=1e-6, atol=1e-5, err_msg=where)
+    ours_velocity = (raw._planar_position(after) - raw._planar_position(before)) / raw._dt
+    np.testing.assert_allclose(ours_velocity, velocity, rtol=1e-3, atol=5e-4, err_msg=where)
+    # The reward and cost of that point and velocity: the task's own terms.
+    ours_reward, ours_cost, _ = raw._task_terms(after, jnp.asarray(action), jnp.asarray(xy), jnp.asarray(velocity),
+                                                None, None)
+    np.testing.assert_allclose(ours_reward, reward, rtol=1e-5, atol=1e-5, err_msg=where)
+    assert float(ours_cost) == gym_backend.step_cost(raw, info), where
+    assert float(raw._is_healthy(after)) == float(not terminated), where
+    ours_obs = raw._observation(after, after.qpos, jnp.zeros((raw.mj_model.nbody, 6)))
+    np.testing.assert_allclose(ours_obs, obs, rtol=1e-5, atol=1e-4, err_msg=where)
