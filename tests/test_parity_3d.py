@@ -351,7 +351,8 @@ def circle_gym_envs(task_name: str, task) -> list:
 
 
 @pytest.mark.parametrize("task_name, make_task, steps, tol", [
-    ("ant-circle", EllipticAntCircle, 12, 1e-2),
+    # 50-60 s on 2 cores: -m slow, as humanoid's; the default suite checks both robots' terms eagerly below
+    pytest.param("ant-circle", EllipticAntCircle, 12, 1e-2, marks=pytest.mark.slow),
     # compiles another Humanoid (80 s on 2 shared cores); its terms are checked eagerly below
     pytest.param("humanoid-circle", lambda: envs_mjx.make("humanoid-circle", wrap=False), 20, 1e-3,
                  marks=pytest.mark.slow)])
