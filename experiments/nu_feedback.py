@@ -47,8 +47,8 @@ PROTOCOLS: dict[str, dict[str, Any]] = {
 
 def spec_tag(protocol: str, physics: str, base: str | None = None) -> str:
   """Folder tag: the fast profile's finished_episodes sweep is the fidelity gate's `<env>-focops-fast`;
-  "fast-candidate" for the candidate profile; `base` replaces them."""
-  base = base or {"fast": "fast", "candidate": "fast-candidate"}.get(physics, "default")
+  "fast-candidate" / "fast-candidate2" for the candidate profiles; `base` replaces them."""
+  base = base or ("default" if physics == "gym" else "fast" if physics == "fast" else f"fast-{physics}")
   return base if protocol == "finished_episodes" else f"{base}-{protocol}"
 
 

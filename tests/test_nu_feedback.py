@@ -47,6 +47,7 @@ def test_physics_is_given_per_task_or_for_all_and_tags_follow_it():
     nu_feedback.physics_by_env(envs, ["walker2d-speed=fast"])
   assert nu_feedback.spec_tag("finished_episodes", "fast") == "fast"  # the fidelity gate's sweep, shared
   assert nu_feedback.spec_tag("reference", "candidate") == "fast-candidate-reference"
+  assert nu_feedback.spec_tag("finished_episodes", "candidate2") == "fast-candidate2"  # the gate's folder name
   assert nu_feedback.spec_tag("discounted_steps", "gym") == "default-discounted_steps"
   assert nu_feedback.spec_tag("reference", "fast", base="fast-newton1") == "fast-newton1-reference"
 
