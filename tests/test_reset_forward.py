@@ -24,8 +24,8 @@ RESET_FIELDS = ("qpos", "qvel", "xpos", "xquat", "xipos", "ximat", "subtree_com"
 
 
 @functools.lru_cache(maxsize=None)  # the light-reset, while-loop rollout serves both tests
-def _rollout(name: str, full_forward: bool, newton_loop: str = "while"):
-  env = envs_mjx.make(name, episode_length=EPISODE_LENGTH)
+def _rollout(name: str, full_forward: bool, newton_loop: str = "while", physics: str = "gym"):
+  env = envs_mjx.make(name, episode_length=EPISODE_LENGTH, physics=physics)
   env.unwrapped.full_forward_on_reset = full_forward  # instance attributes: this env only
   env.unwrapped.newton_loop = newton_loop
   keys = jax.random.split(jax.random.key(0), BATCH)
@@ -48,15 +48,17 @@ def _rollout(name: str, full_forward: bool, newton_loop: str = "while"):
   return jax.device_get(run(keys, actions))
 
 
-@pytest.mark.parametrize("name", [
-    "hopper-speed",  # the others compile 1-3 min each on 2 cores: -m slow (all passed when the reset landed)
-    *[pytest.param(n, marks=pytest.mark.slow) for n in
-      ("ant-speed", "walker2d-speed", "halfcheetah-speed", "swimmer-speed", "ant-circle", "humanoid-speed",
-       "humanoid-circle")],
+@pytest.mark.parametrize("name, physics", [
+    # hopper's Euler model (`fast`, its floor contacts kept) compiles in a fraction of its RK4 one, and the reset
+    # skips the same collision and solve; the gym models compile 1-3 min each on 2 cores: -m slow
+    ("hopper-speed", "fast"),
+    *[pytest.param(n, "gym", marks=pytest.mark.slow) for n in
+      ("hopper-speed", "ant-speed", "walker2d-speed", "halfcheetah-speed", "swimmer-speed", "ant-circle",
+       "humanoid-speed", "humanoid-circle")],
 ])
-def test_light_reset_is_bit_identical_to_a_full_forward(name):
-  light_reset, light = _rollout(name, full_forward=False)
-  full_reset, full = _rollout(name, full_forward=True)
+def test_light_reset_is_bit_identical_to_a_full_forward(name, physics):
+  light_reset, light = _rollout(name, full_forward=False, physics=physics)
+  full_reset, full = _rollout(name, full_forward=True, physics=physics)
   assert light["done"].sum() >= BATCH * (STEPS // EPISODE_LENGTH)  # resets happened mid-rollout
   for key in full:
     np.testing.assert_array_equal(light[key], full[key], err_msg=f"{name}: {key}")
