@@ -32,12 +32,10 @@ GYM_IDS = {"ant-speed": "Ant-v5", "humanoid-speed": "Humanoid-v5", "ant-circle":
 OBS_SIZE = {"ant-speed": 27, "humanoid-speed": 270, "ant-circle": 29, "humanoid-circle": 272}
 ACTION_SIZE = {"ant-speed": 8, "humanoid-speed": 17, "ant-circle": 8, "humanoid-circle": 17}
 CIRCLE_EPISODE_LENGTH = 5
-# A compiled Humanoid costs ~1.5 min of a shared 2-core CPU: the default run compiles one, in
-# test_parity_3d.py (Gymnasium parity of humanoid-speed's observation, reward, termination), so these compiled
-# API tests of humanoid-speed and humanoid-circle run under `-m slow`; the humanoids' reset, observation,
-# reward, cost and termination functions are checked eagerly in the default run.
-TASK_PARAMS = ["ant-speed", pytest.param("humanoid-speed", marks=pytest.mark.slow), "ant-circle",
-               pytest.param("humanoid-circle", marks=pytest.mark.slow)]
+# humanoid-circle compiles another Humanoid (~1-2 min on a shared 2-core CPU) for what humanoid-speed and
+# ant-circle already cover compiled (robot and circle terms): its compiled tests run under `-m slow`; its
+# reset, observation, reward, cost and termination functions are checked eagerly in the default run.
+TASK_PARAMS = [*TASKS_3D[:3], pytest.param("humanoid-circle", marks=pytest.mark.slow)]
 CIRCLE_PARAMS = ["ant-circle", pytest.param("humanoid-circle", marks=pytest.mark.slow)]
 BATCH = 4  # every compiled call uses this leading dimension, so nothing recompiles for a new shape
 
