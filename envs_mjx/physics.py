@@ -7,7 +7,8 @@
 - `fast`: on the tasks whose candidate (`fast_profile`) passed the fidelity gate of docs/envs.md, a cheaper
   model: Euler without implicit joint damping instead of RK4 (one forward pass per substep instead of four),
   Newton with 2 iterations (brax's 1 changed the task), and collisions only between the floor and the geoms
-  that touch it in practice (measured: benchmarks/contacts.py, benchmarks/results/contacts.json). On the
+  that touch it in practice (measured: benchmarks/contacts.py, benchmarks/results/contacts.json); on Ant
+  (its second candidate) at half the timestep with twice the substeps and 3 Newton iterations. On the
   other tasks `fast` is `gym`'s settings.
 - `candidate`: the cheaper model proposed for the task, whether or not it passed the gate (on the tasks that
   passed it is `fast`). It exists so the gate's evidence for a rejected or ungated candidate can be rerun
