@@ -39,8 +39,9 @@ class PhysicsProfile:
 
   solver_iterations / ls_iterations are the defaults of the task config's fields of the same names (a config
   that sets them wins). substeps: the XML's timestep divided by it and the task's frame skip multiplied by
-  it, so the control step dt stays and the integration is finer. floor_geoms: the robot geoms that keep colliding, each with the world's geoms (the
-  floor) only; every other robot geom, and every robot-robot pair, stops colliding. None keeps the XML's.
+  it, so the control step dt stays and the integration is finer. floor_geoms: the robot geoms that keep
+  colliding, each with the world's geoms (the floor) only; every other robot geom, and every robot-robot pair,
+  stops colliding. None keeps the XML's.
   """
 
   integrator: str | None = None

@@ -301,9 +301,9 @@ def main(argv: list[str] | None = None) -> int:
       raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
     fast_config, _, _ = load_sweep(args.fast)
     gym_config, _, _ = load_sweep(args.gym)
-    if fast_config.physics not in ("fast", "candidate", "candidate2") or gym_config.physics != "gym":
-      raise ValueError(f"--fast must be a physics=fast (or candidate, candidate2) sweep and --gym a physics=gym one; got "
-                       f"{fast_config.physics!r} and {gym_config.physics!r}")
+    if fast_config.physics == "gym" or gym_config.physics != "gym":  # any cheaper profile may be gated
+      raise ValueError(f"--fast must be a sweep under a cheaper profile (fast, a candidate) and --gym a physics=gym "
+                       f"one; got {fast_config.physics!r} and {gym_config.physics!r}")
     if (fast_config.env, fast_config.algo) != (gym_config.env, gym_config.algo):
       raise ValueError(f"the sweeps differ in task or algorithm: {fast_config.env}/{fast_config.algo} vs "
                        f"{gym_config.env}/{gym_config.algo}")

@@ -66,8 +66,7 @@ class FreeBodyLocomotionEnv(SafeMjxEnv):
     super().__init__(config, mj_model)
     self._init_qpos = jnp.asarray(mj_model.qpos0, jnp.float32)  # Gym's init_qpos is the model's qpos0
     self._init_qvel = jnp.zeros(mj_model.nv, jnp.float32)
-    # Gym's dt (the profile's substeps divided the timestep); `self.dt` is rounded to float32
-    self._dt = float(mj_model.opt.timestep) * config.frame_skip * config.physics_profile.substeps
+    self._dt = float(mj_model.opt.timestep) * self._n_frames  # Gym's dt; `self.dt` is rounded to float32
 
   def _prepare_model(self, mj_model: mujoco.MjModel, config: TaskConfig) -> None:
     """Model edits a robot needs beyond the solver settings (none by default)."""
