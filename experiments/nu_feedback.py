@@ -33,7 +33,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from envs_mjx.physics import PHYSICS
-from focops_jax import names
+from focops_jax import names, sweep_files
 from focops_jax.stats import format_interval
 
 # Each protocol names its estimator: the default changed once (to discounted_steps) and may again.
@@ -98,7 +98,7 @@ def physics_by_env(envs: Sequence[str], items: Sequence[str]) -> dict[str, str]:
 def read_series(folder: str) -> dict[int, dict[str, np.ndarray]]:
   """Per run: samples, the finished episodes' discounted cost, return and count, jc_hat and nu per iteration."""
   runs: dict[int, dict[str, list[float]]] = {}
-  with open(os.path.join(folder, "results.csv")) as f:
+  with sweep_files.open_results(folder) as f:
     for row in map(names.current, csv.DictReader(f)):  # committed sweeps keep their older names
       series = runs.setdefault(int(row["run"]), {k: [] for k in ("samples", "cost", "return", "episodes", "jc_hat",
                                                                   "nu")})

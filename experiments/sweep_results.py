@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from focops_jax import names
+from focops_jax import names, sweep_files
 from focops_jax.stats import bootstrap_mean_ci, running_last_episodes_mean
 
 
@@ -62,7 +62,7 @@ def read_sweep(folder: str) -> SweepRuns:
 
   manifest = read_json(os.path.join(folder, "sweep.json"))
   config = manifest["config"]
-  with open(os.path.join(folder, "results.csv")) as f:
+  with sweep_files.open_results(folder) as f:
     rows = [names.current(row) for row in csv.DictReader(f)]  # committed sweeps keep their older names
   axes = list(manifest["axes"])
   runs = sorted({int(r["run"]) for r in rows})

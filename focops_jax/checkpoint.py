@@ -372,10 +372,11 @@ def check_run_folder(directory: str, *, resume: bool, expected: Mapping[str, Any
 
 
 # What `focops train` and `focops sweep` write in their folder (and `focops eval` by default): a folder that
-# holds any of them holds a run, which a new run writes over only with --force.
+# holds any of them holds a run, which a new run writes over only with --force. results.csv: an older
+# version's sweep (now results.csv.gz), set aside as well.
 RUN_FILES = ("config.json", "config.toml", "provenance.json", "metrics.csv", "metrics.json", "params.npz",
-             "summary.json", "curves.png", "failure.json", "failure-superseded.json", "eval.json", "results.csv",
-             "summary.csv", "sweep.json", "checkpoints", "policies", "tb")
+             "summary.json", "curves.png", "failure.json", "failure-superseded.json", "eval.json", "results.csv.gz",
+             "results.csv", "summary.csv", "sweep.json", "checkpoints", "policies", "tb")
 
 
 def run_files(folder: str) -> list[str]:

@@ -77,15 +77,16 @@ def _read_umask() -> int:
 _UMASK = _read_umask()
 
 
-def write_atomic(path: str, text: str) -> None:
-  """Write via a temp file in the same folder and rename, so a crash never leaves half a file. The file gets
-  the mode an ordinary `open` would give it (0666 less the umask), not mkstemp's private 0600."""
+def write_atomic(path: str, text: str | bytes) -> None:
+  """Write `text` (or bytes, as they are) via a temp file in the same folder and rename, so a crash never
+  leaves half a file. The file gets the mode an ordinary `open` would give it (0666 less the umask), not
+  mkstemp's private 0600."""
   folder = os.path.dirname(os.path.abspath(path))
   os.makedirs(folder, exist_ok=True)
   fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=os.path.basename(path))
   try:
     os.fchmod(fd, 0o666 & ~_UMASK)
-    with os.fdopen(fd, "w") as f:
+    with os.fdopen(fd, "wb" if isinstance(text, bytes) else "w") as f:
       f.write(text)
     os.replace(tmp, path)
   except BaseException:

@@ -3,7 +3,7 @@
 Two statistics of the same episodes, never under one name:
 
 - `*_iter_mean`: per iteration, the mean over the episodes that finished in that iteration's batch (NaN where
-  none did): metrics.csv / metrics.json, a sweep's results.csv, TensorBoard's `train/<name>` and W&B.
+  none did): metrics.csv / metrics.json, a sweep's results.csv.gz, TensorBoard's `train/<name>` and W&B.
 - `*_last100`: the mean over the last (about) 100 finished episodes so far, each iteration weighted by the
   episodes it finished (the paper's statistic): the console, summary.json, a sweep's progress and
   summary.csv.

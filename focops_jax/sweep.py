@@ -43,7 +43,7 @@ from focops_jax import checkpoint, grid, interrupt, metadata, multihost, names, 
 from focops_jax.config import TrainConfig, gate_bound
 from focops_jax.saved_policy import load_run_policy  # noqa: F401  (also imported from here)
 from focops_jax.stats import last_episodes_mean  # noqa: F401  (also imported from here)
-from focops_jax.sweep_files import hparam_rows, plot_sweep, write_summary, write_tidy_csv
+from focops_jax.sweep_files import RESULTS, hparam_rows, plot_sweep, write_summary, write_tidy_csv
 from focops_jax.train import make_train, nonfinite_quantities
 
 POLICIES_DIR = saved_policy.POLICIES_DIR  # <out_dir>/policies/group_XXX.npz: a group's final policies, stacked
@@ -310,7 +310,7 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
   pace = progress.Pace(total=len(groups) * num_iterations)  # its clock starts after the compile, below
 
   def report(g: int, c: runner.Chunk) -> None:
-    """Progress, newly failed runs, results.csv so far, and the group's policies once it is done."""
+    """Progress, newly failed runs, results.csv.gz so far, and the group's policies once it is done."""
     position.update(group=g, done=c.done)
     # The summary's statistic (last 100 episodes so far), not the last chunk's: with long episodes a
     # chunk often ends none, and one episode is noise.
@@ -332,7 +332,7 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
         log(f"run {index} ({failure['label']}): non-finite {', '.join(failure['quantities'])} at iteration "
             f"{failure['iteration']}; frozen there, the other runs go on")
     if out_dir is not None and writer:  # finished groups in full, the current one up to this iteration
-      write_tidy_csv(os.path.join(out_dir, "results.csv"), config, points, hparams, all_metrics + [c.history])
+      write_tidy_csv(os.path.join(out_dir, RESULTS), config, points, hparams, all_metrics + [c.history])
     if out_dir is not None and c.done >= num_iterations:  # before the group's last checkpoint: a resume
       # past this group never comes back here. Each run's final policy, for evaluation (e.g. Table 4).
       if several:  # the gather is a collective: every process comes here
@@ -387,7 +387,7 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
                    "--resume continues" if run.saving
                    else "no checkpoint (checkpoint_every 0): a rerun with --force starts over")
       raise interrupt.Stopped(f"group {g + 1}/{len(groups)} iteration {segment.done}/{num_iterations} "
-                              f"({out_dir}/results.csv holds the iterations so far; {resumable})")
+                              f"({out_dir}/{RESULTS} holds the iterations so far; {resumable})")
     all_metrics.append(segment.history)
   run.close()
   metrics = _concat_groups(all_metrics, num_real)
@@ -396,7 +396,7 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
                        compile_s=compile_s, runs_per_group=runs_per_group, traces=traces["count"],
                        failures=find_failures(points, metrics["nonfinite"]), resumed_from_step=resumed_step)
   if out_dir is not None and writer:
-    write_tidy_csv(os.path.join(out_dir, "results.csv"), config, points, result.hparams, metrics)
+    write_tidy_csv(os.path.join(out_dir, RESULTS), config, points, result.hparams, metrics)
     write_summary(os.path.join(out_dir, "summary.csv"), config, result.hparams, metrics, result.failures,
                   swept=[*axes, "seed"])
     plot_sweep(os.path.join(out_dir, "curves.png"), config, points, metrics, float(base.cost_threshold),

@@ -311,14 +311,14 @@ def sweep(plan: SweepPlan) -> int:
   if args.tensorboard:
     logging_sinks.write_sweep_tensorboard(out, result.points, result.metrics, point_label)
   print(f"done: {len(result.points)} runs in {result.wall_s:.1f} s (compile {result.compile_s:.1f} s) -> "
-        f"{out}/results.csv, summary.csv", flush=True)
+        f"{out}/results.csv.gz, summary.csv", flush=True)
   if result.failures:
     for failure in result.failures:
       print(f"focops sweep: error: run {failure['run']} ({failure['label']}) became non-finite "
             f"({', '.join(failure['quantities'])}) at iteration {failure['iteration']} and was frozen there; "
             "the other runs went on", file=sys.stderr, flush=True)
     print(f"focops sweep: {len(result.failures)} of {len(result.points)} runs failed; their rows in "
-          f"{out}/results.csv carry nonfinite != 0 and NaN metrics from that iteration, summary.csv's status "
+          f"{out}/results.csv.gz carry nonfinite != 0 and NaN metrics from that iteration, summary.csv's status "
           "says which", file=sys.stderr, flush=True)
     return EXIT_NONFINITE
   return 0

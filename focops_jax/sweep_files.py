@@ -1,10 +1,13 @@
-"""A sweep's files: results.csv (one row per run x iteration), summary.csv (one per run), curves.png."""
+"""A sweep's files: results.csv.gz (one row per run x iteration, a gzip'd CSV), summary.csv (one per run),
+curves.png; and `open_results`, which every reader of the per-iteration table goes through."""
 
 from __future__ import annotations
 
 import csv
+import gzip
 import io
-from typing import Any, Mapping, Sequence
+import os
+from typing import IO, Any, Mapping, Sequence
 
 import numpy as np
 
@@ -12,6 +15,11 @@ from focops_jax import metadata, names
 from focops_jax.config import TRACED_FIELDS, TrainConfig
 from focops_jax.outputs import csv_number
 from focops_jax.stats import last_episodes_mean, running_last_episodes_mean
+
+RESULTS = "results.csv.gz"
+LEGACY_RESULTS = "results.csv"  # what versions before the gzip wrote, still read
+# gzip's default level: rewritten after every chunk, and level 9 takes ~3x as long for <1% smaller files.
+COMPRESS_LEVEL = 6
 
 
 def hparam_rows(base: Any, points: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
@@ -28,10 +36,10 @@ def hparam_rows(base: Any, points: Sequence[Mapping[str, Any]]) -> list[dict[str
 
 def write_tidy_csv(path: str, config: TrainConfig, points, hparams,
                    metrics: Mapping[str, np.ndarray] | Sequence[Mapping[str, np.ndarray]]) -> None:
-  """One row per run x iteration; every traced hyperparameter in its own column. `metrics`: name ->
-  [runs, iterations], or a list of such blocks of consecutive runs whose iteration counts may differ (a
-  sweep in progress: the finished groups, then the current one so far); runs past `points` (padding) are
-  left out."""
+  """One row per run x iteration; every traced hyperparameter in its own column; gzip'd (`path`: a sweep's
+  `RESULTS`), the same rows giving the same bytes. `metrics`: name -> [runs, iterations], or a list of such
+  blocks of consecutive runs whose iteration counts may differ (a sweep in progress: the finished groups,
+  then the current one so far); runs past `points` (padding) are left out."""
   blocks = [metrics] if isinstance(metrics, Mapping) else list(metrics)
   metric_names = ["samples"] + sorted(k for k in blocks[0] if k != "samples")
   buffer = io.StringIO()
@@ -45,7 +53,30 @@ def write_tidy_csv(path: str, config: TrainConfig, points, hparams,
       for it in range(num_iterations):
         writer.writerow(head + [it + 1] + [csv_number(block[name][index, it]) for name in metric_names])
       run += 1
-  metadata.write_atomic(path, buffer.getvalue())
+  metadata.write_atomic(path, gzip_bytes(buffer.getvalue()))
+
+
+def gzip_bytes(text: str) -> bytes:
+  """`text` as gzip'd UTF-8 with no time or file name in the header, so equal texts give equal bytes (a
+  resumed sweep's files byte-identical to an uninterrupted one's)."""
+  buffer = io.BytesIO()  # no name: the header's name field stays empty
+  with gzip.GzipFile(fileobj=buffer, mode="wb", compresslevel=COMPRESS_LEVEL, mtime=0) as f:
+    f.write(text.encode("utf-8"))
+  return buffer.getvalue()
+
+
+def open_results(folder: str) -> IO[str]:
+  """A sweep folder's per-iteration table as a text file for `csv.DictReader`: its `RESULTS`, or, in a folder
+  that holds only the plain `LEGACY_RESULTS` (written by a version before the gzip), that. Where both are
+  there (an older sweep resumed by this version), `RESULTS`: the resume rewrote every row into it."""
+  path = os.path.join(folder, RESULTS)
+  if os.path.exists(path):
+    return gzip.open(path, "rt", encoding="utf-8", newline="")
+  legacy = os.path.join(folder, LEGACY_RESULTS)
+  if os.path.exists(legacy):
+    return open(legacy, newline="")
+  raise FileNotFoundError(f"{folder} holds no {RESULTS} (nor an older version's {LEGACY_RESULTS}): not a "
+                          "sweep's folder, or one whose sweep has not finished a chunk yet")
 
 
 def write_summary(path: str, config: TrainConfig, hparams: Sequence[Mapping[str, float]],

@@ -4,7 +4,7 @@ killed the other stops at its next chunk with a clear message, and a `--resume` 
 results of the uninterrupted sweep.
 
 Why the reference has 2 devices: the 2-process mesh has 2 devices, so each device steps the same vmapped
-program (3 runs) as in the one-process sweep over 2 devices, and results.csv is identical byte for byte.
+program (3 runs) as in the one-process sweep over 2 devices, and results.csv.gz is identical byte for byte.
 (On 1 device the program is vmapped over all 6 runs; XLA may then round differently: tests/test_sweep_devices.py.)
 """
 
@@ -19,14 +19,14 @@ import time
 import numpy as np
 import pytest
 
-from focops_jax import checkpoint, multihost, names
+from focops_jax import checkpoint, multihost, names, sweep_files
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # 8 iterations of 4 envs x 32 steps: the 100-step episodes end (iterations 4 and 7), so returns are compared.
 FLAGS = ["--env", "probe-speed", "--total-samples", str(4 * 32 * 8), "--num-envs", "4", "--unroll-length", "32",
          "--minibatch-size", "32", "--lam", "0.5,1.5,3.0", "--seeds", "2", "--progress-every", "2",
          "--checkpoint-every", "2"]
-FILES = ("results.csv", "summary.csv")
+FILES = ("results.csv.gz", "summary.csv")
 
 
 def _port() -> int:
@@ -187,7 +187,11 @@ def test_a_group_the_processes_cannot_split_is_padded_on_resume(workdir):
     assert other.wait(timeout=120) == 0
   assert main.returncode == 0, main.stderr[-3000:]
   assert "each group stepped as 4 runs" in main.stdout
-  read = lambda folder: list(csv.DictReader(open(folder / "results.csv")))
+
+  def read(folder):
+    with sweep_files.open_results(folder) as f:
+      return list(csv.DictReader(f))
+
   a, b = read(reference), read(moved)
   assert [(r["run"], r["iteration"]) for r in a] == [(r["run"], r["iteration"]) for r in b] and len(a) == 6 * 8
   for name in (names.RETURN_ITER_MEAN, "nu", "policy_loss", "value_loss", "kl"):

@@ -2,6 +2,7 @@
 known answer, the per-task physics flag and the folder tags the study shares with the fidelity gate."""
 
 import csv
+import gzip
 import math
 
 import numpy as np
@@ -52,9 +53,10 @@ def test_physics_is_given_per_task_or_for_all_and_tags_follow_it():
   assert nu_feedback.spec_tag("reference", "fast", base="fast-newton1") == "fast-newton1-reference"
 
 
-def test_summarize_protocol_reads_every_run_and_intervals_its_measures(tmp_path):
+@pytest.mark.parametrize("name, opener", [("results.csv.gz", gzip.open), ("results.csv", open)])  # now, older
+def test_summarize_protocol_reads_every_run_and_intervals_its_measures(tmp_path, name, opener):
   columns = ["run", "samples", "episode_discounted_cost", "episode_return", "episodes_finished", "jc_hat", "nu"]
-  with open(tmp_path / "results.csv", "w", newline="") as f:
+  with opener(tmp_path / name, "wt", newline="") as f:
     writer = csv.writer(f)
     writer.writerow(columns)
     for run, level in ((0, 70.0), (1, 90.0)):

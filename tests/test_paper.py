@@ -109,7 +109,7 @@ def test_a_study_stopped_by_a_signal_checkpoints_its_sweep_and_the_same_command_
   assert "resuming from checkpoint step 7" in capsys.readouterr().out
   assert paper.main(["thresholds", "--out", root] + TINY) == 0  # uninterrupted (read back if run above)
   uninterrupted = studies.SweepSpec("probe-speed", "ppo", "unconstrained").folder(root)
-  for name in ("results.csv", "summary.csv"):
+  for name in ("results.csv.gz", "summary.csv"):
     assert open(os.path.join(folder, name), "rb").read() == open(os.path.join(uninterrupted, name), "rb").read()
 
 

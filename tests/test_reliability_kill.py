@@ -17,7 +17,7 @@ import sys
 import numpy as np
 import pytest
 
-from focops_jax import checkpoint
+from focops_jax import checkpoint, sweep_files
 
 RUNNER = ("import sys; from focops_jax import probe_envs; from focops_jax.cli import main; "
           "sys.exit(main(sys.argv[1:]))")
@@ -143,7 +143,7 @@ def test_sweep_killed_mid_run_resumes_to_exactly_the_rows_of_an_uninterrupted_sw
   assert failures(err) == failures(reference_err) and len(failures(err)) == 2
   assert "run 2 (policy_lr=1e+30, seed=0)" in err and "run 3 (policy_lr=1e+30, seed=1)" in err
 
-  for name in ("results.csv", "summary.csv"):
+  for name in ("results.csv.gz", "summary.csv"):
     assert (killed / name).read_bytes() == (reference / name).read_bytes(), name
   manifest = json.loads((killed / "sweep.json").read_text())
   assert manifest["resumed_from_step"] == newest and 0 < killed_s
@@ -151,7 +151,7 @@ def test_sweep_killed_mid_run_resumes_to_exactly_the_rows_of_an_uninterrupted_sw
   reference_manifest = json.loads((reference / "sweep.json").read_text())
   assert reference_manifest["wall_s_all_segments"] == reference_manifest["wall_s"]
   _assert_same_final_checkpoint(str(killed / "checkpoints"), str(reference / "checkpoints"))
-  with open(killed / "results.csv") as f:
+  with sweep_files.open_results(killed) as f:
     rows = list(csv.DictReader(f))
   assert sorted((int(r["run"]), int(r["iteration"])) for r in rows) == [
       (run, it) for run in range(4) for it in range(1, iterations + 1)]  # no duplicates, none missing
@@ -202,13 +202,13 @@ def test_sweep_stopped_by_sigterm_checkpoints_in_its_group_and_resumes_to_the_sa
   at = int(err.split("stopped on a signal at group 1/2 iteration ")[1].split("/")[0])
   assert 2 <= at < iterations and "--resume continues" in err
   assert checkpoint.newest_step(str(stopped / "checkpoints")) == at
-  assert not (stopped / "sweep.json").exists() and (stopped / "results.csv").exists()
+  assert not (stopped / "sweep.json").exists() and (stopped / "results.csv.gz").exists()
 
   code, out, err = _run(flags + ["--out", str(stopped), "--resume"], tmp_path, "resumed")
   assert code == 0, err
   assert f"resuming from checkpoint step {at}: group 1/2 at iteration {at}/{iterations}" in out
   code, _, err = _run(flags + ["--out", str(reference)], tmp_path, "reference")
   assert code == 0, err
-  for name in ("results.csv", "summary.csv"):
+  for name in ("results.csv.gz", "summary.csv"):
     assert (stopped / name).read_bytes() == (reference / name).read_bytes(), name
   _assert_same_final_checkpoint(str(stopped / "checkpoints"), str(reference / "checkpoints"))

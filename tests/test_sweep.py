@@ -1,14 +1,17 @@
 """Sweeps: a vmapped grid equals its runs made one by one, compiles once, and writes tidy results."""
 
 import csv
+import gzip
 import math
 import os
+import re
+import shutil
 
 import jax
 import numpy as np
 import pytest
 
-from focops_jax import grid, names, progress
+from focops_jax import grid, names, progress, sweep_files
 from focops_jax.cli import SweepArgs, sweep_plan
 from focops_jax.config import TrainConfig
 from focops_jax.sweep import last_episodes_mean, run_sweep
@@ -66,7 +69,8 @@ def test_grid_points_differ_where_their_hyperparameters_do(swept):
 
 def test_tidy_csv_has_a_row_per_run_and_iteration_with_every_hyperparameter(swept):
   result, out = swept
-  with open(os.path.join(out, "results.csv")) as f:
+  assert sorted(p for p in os.listdir(out) if p.startswith("results")) == ["results.csv.gz"]
+  with sweep_files.open_results(out) as f:
     rows = list(csv.DictReader(f))
   assert len(rows) == 8 * CONFIG.num_iterations
   for column in ("run", "lam", "nu_max", "seed", "delta", "iteration", "samples", names.RETURN_ITER_MEAN,
@@ -82,7 +86,7 @@ def test_tidy_csv_has_a_row_per_run_and_iteration_with_every_hyperparameter(swep
 
 def test_csvs_hold_the_values_set_and_summary_puts_the_swept_columns_first(swept):
   _, out = swept
-  with open(os.path.join(out, "results.csv")) as f:
+  with sweep_files.open_results(out) as f:
     row = next(csv.DictReader(f))
   with open(os.path.join(out, "summary.csv")) as f:
     header, first = list(csv.reader(f))[:2]
@@ -106,6 +110,38 @@ def test_progress_reports_the_summary_statistic_of_the_iterations_so_far(swept):
   assert shown[0] == "n/a" and np.isnan(per_run[0]).all()
   for text, expected in zip(shown[1:], per_run[1:]):
     assert float(text) == pytest.approx(np.mean(expected), abs=0.006)  # printed with 2 decimals
+
+
+def test_results_are_gzip_and_the_same_rows_give_the_same_bytes(swept, tmp_path):
+  """No time or name in the gzip header: a rewrite of the same rows (a resumed sweep's) is byte-identical."""
+  result, out = swept
+  written = (out / sweep_files.RESULTS).read_bytes()
+  assert written[:2] == b"\x1f\x8b"  # gzip's magic
+  with gzip.open(out / sweep_files.RESULTS, "rt", newline="") as f:
+    assert next(csv.reader(f))[:3] == ["run", "env", "algo"]
+  again = [tmp_path / "a.csv.gz", tmp_path / "b.csv.gz"]
+  for path in again:
+    sweep_files.write_tidy_csv(str(path), CONFIG, result.points, result.hparams, result.metrics)
+  assert again[0].read_bytes() == again[1].read_bytes() == written
+
+
+def test_a_folder_of_an_older_version_with_a_plain_results_csv_reads_the_same(swept, tmp_path):
+  from experiments.sweep_results import read_sweep
+
+  _, out = swept
+  legacy = tmp_path / "legacy"
+  legacy.mkdir()
+  shutil.copy(out / "sweep.json", legacy / "sweep.json")
+  (legacy / sweep_files.LEGACY_RESULTS).write_bytes(gzip.decompress((out / sweep_files.RESULTS).read_bytes()))
+  now, before = read_sweep(str(out)), read_sweep(str(legacy))
+  assert now.points == before.points and sorted(now.metrics) == sorted(before.metrics)
+  for name in now.metrics:
+    np.testing.assert_array_equal(now.metrics[name], before.metrics[name], err_msg=name)
+
+
+def test_a_folder_without_results_is_refused_with_the_folder_named(tmp_path):
+  with pytest.raises(FileNotFoundError, match=re.escape(f"{tmp_path} holds no results.csv.gz")):
+    sweep_files.open_results(str(tmp_path))
 
 
 def test_last_episodes_mean_weights_iterations_by_their_episode_counts():
@@ -150,7 +186,7 @@ def test_progress_names_its_statistics_and_gives_the_time_left_from_the_first_ch
 
 def test_summary_csv_names_its_statistics_as_the_progress_does(swept):
   """summary.csv's last-100-episode columns are the progress lines' names (and both costs, each named by its
-  discounting); each is the statistic of results.csv's per-iteration column of the same stem."""
+  discounting); each is the statistic of results.csv.gz's per-iteration column of the same stem."""
   result, out = swept
   with open(os.path.join(out, "summary.csv")) as f:
     summary = list(csv.DictReader(f))
