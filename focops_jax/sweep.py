@@ -43,7 +43,7 @@ from focops_jax import checkpoint, grid, interrupt, metadata, multihost, names, 
 from focops_jax.config import TrainConfig, gate_bound
 from focops_jax.saved_policy import load_run_policy  # noqa: F401  (also imported from here)
 from focops_jax.stats import last_episodes_mean  # noqa: F401  (also imported from here)
-from focops_jax.sweep_files import RESULTS, hparam_rows, plot_sweep, write_summary, write_tidy_csv
+from focops_jax.sweep_files import RESULTS, ResultsTable, hparam_rows, plot_sweep, write_summary
 from focops_jax.train import make_train, nonfinite_quantities
 
 POLICIES_DIR = saved_policy.POLICIES_DIR  # <out_dir>/policies/group_XXX.npz: a group's final policies, stacked
@@ -305,6 +305,7 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
     log(f"resuming from checkpoint step {resumed_step}: group {group + 1}/{len(groups)} at iteration "
         f"{group_iterations}/{num_iterations}")
   hparams = hparam_rows(base, points)
+  table = ResultsTable(os.path.join(out_dir, RESULTS), config, points, hparams) if out_dir is not None else None
   reported: set[int] = set()
   position = {"group": start_group, "done": 0 if restored_state is None else restored_state[2]}
   pace = progress.Pace(total=len(groups) * num_iterations)  # its clock starts after the compile, below
@@ -332,7 +333,7 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
         log(f"run {index} ({failure['label']}): non-finite {', '.join(failure['quantities'])} at iteration "
             f"{failure['iteration']}; frozen there, the other runs go on")
     if out_dir is not None and writer:  # finished groups in full, the current one up to this iteration
-      write_tidy_csv(os.path.join(out_dir, RESULTS), config, points, hparams, all_metrics + [c.history])
+      table.extend(all_metrics + [c.history])
     if out_dir is not None and c.done >= num_iterations:  # before the group's last checkpoint: a resume
       # past this group never comes back here. Each run's final policy, for evaluation (e.g. Table 4).
       if several:  # the gather is a collective: every process comes here
@@ -396,7 +397,7 @@ def run_sweep(config: TrainConfig, axes: Mapping[str, Sequence[float]], seeds: S
                        compile_s=compile_s, runs_per_group=runs_per_group, traces=traces["count"],
                        failures=find_failures(points, metrics["nonfinite"]), resumed_from_step=resumed_step)
   if out_dir is not None and writer:
-    write_tidy_csv(os.path.join(out_dir, RESULTS), config, points, result.hparams, metrics)
+    table.extend(all_metrics)  # every row is there already, unless no chunk ran in this process
     write_summary(os.path.join(out_dir, "summary.csv"), config, result.hparams, metrics, result.failures,
                   swept=[*axes, "seed"])
     plot_sweep(os.path.join(out_dir, "curves.png"), config, points, metrics, float(base.cost_threshold),

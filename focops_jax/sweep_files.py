@@ -7,6 +7,8 @@ import csv
 import gzip
 import io
 import os
+import struct
+import zlib
 from typing import IO, Any, Mapping, Sequence
 
 import numpy as np
@@ -18,7 +20,7 @@ from focops_jax.stats import last_episodes_mean, running_last_episodes_mean
 
 RESULTS = "results.csv.gz"
 LEGACY_RESULTS = "results.csv"  # what versions before the gzip wrote, still read
-# gzip's default level: rewritten after every chunk, and level 9 takes ~3x as long for <1% smaller files.
+# gzip's default level: level 9 compresses ~3x slower for files <1% smaller.
 COMPRESS_LEVEL = 6
 
 
@@ -34,35 +36,77 @@ def hparam_rows(base: Any, points: Sequence[Mapping[str, Any]]) -> list[dict[str
   return rows
 
 
+class ResultsTable:
+  """A sweep's `RESULTS` as it grows: one row per run x iteration, every traced hyperparameter in its own
+  column, gzip'd, the file replaced (atomically) after each `extend` with every row so far.
+
+  Rows go group by group and, within a group, iteration by iteration (all its runs' iteration 1, then 2, ...),
+  so each chunk's rows are appended: only they are formatted and compressed (a rewrite of the whole table
+  after every chunk grew with the square of the iterations: 5.7 s per rewrite at the end of a 100-run paper
+  grid on 2 CPU cores, with the GPU idle meanwhile). The same rows give the same bytes however they came in
+  (deflate's output does not depend on how its input is split), so a resumed sweep's file is byte-identical
+  to an uninterrupted one's; no time or file name in the gzip header.
+  """
+
+  def __init__(self, path: str, config: TrainConfig, points: Sequence[Mapping[str, Any]],
+               hparams: Sequence[Mapping[str, Any]]):
+    self.path, self.config, self.points, self.hparams = path, config, points, hparams
+    self._compressor = zlib.compressobj(COMPRESS_LEVEL, zlib.DEFLATED, -zlib.MAX_WBITS)  # raw deflate
+    self._body: list[bytes] = []
+    self._crc, self._size = 0, 0
+    self._written: list[int] = []     # per group block: iterations in the table
+    self._metric_names: list[str] | None = None
+
+  def extend(self, blocks: Sequence[Mapping[str, np.ndarray]]) -> None:
+    """`blocks`: name -> [runs, iterations] per group of consecutive runs (the finished groups, then the
+    current one so far); adds the iterations not yet in the table and writes the file. Runs past `points`
+    (padding) are left out. Only the last block in the table may grow (an earlier group is finished)."""
+    if self._metric_names is None:
+      self._metric_names = ["samples"] + sorted(k for k in blocks[0] if k != "samples")
+      self._add(self._row_text([["run", "env", "algo", *TRACED_FIELDS, "iteration", *self._metric_names]]))
+    first_run = 0
+    for index, block in enumerate(blocks):
+      num_runs, num_iterations = block["samples"].shape
+      runs = range(first_run, min(first_run + num_runs, len(self.points)))
+      have = self._written[index] if index < len(self._written) else 0
+      if num_iterations > have:
+        if index < len(self._written) - 1:
+          raise ValueError(f"group {index} grew after a later group's rows were written")
+        self._add(self._rows(block, runs, have, num_iterations))
+        self._written[index:] = [num_iterations]
+      first_run += num_runs
+    metadata.write_atomic(self.path, self._gzip())
+
+  def _rows(self, block: Mapping[str, np.ndarray], runs: range, start: int, stop: int) -> bytes:
+    heads = [[run, self.config.env, self.config.algo, *[csv_number(self.hparams[run][name]) for name in TRACED_FIELDS]]
+             for run in runs]
+    columns = [block[name] for name in self._metric_names]
+    return self._row_text([heads[i] + [it + 1] + [csv_number(column[i, it]) for column in columns]
+                           for it in range(start, stop) for i in range(len(runs))])
+
+  @staticmethod
+  def _row_text(rows: Sequence[Sequence[Any]]) -> bytes:
+    buffer = io.StringIO()
+    csv.writer(buffer).writerows(rows)
+    return buffer.getvalue().encode("utf-8")
+
+  def _add(self, data: bytes) -> None:
+    self._body.append(self._compressor.compress(data))
+    self._crc, self._size = zlib.crc32(data, self._crc), self._size + len(data)
+
+  def _gzip(self) -> bytes:
+    """The stream so far, ended on a copy of the compressor (the table goes on growing), framed as gzip
+    (RFC 1952: magic, deflate, no flags, mtime 0, OS unknown; CRC-32 and size at the end)."""
+    header = b"\x1f\x8b\x08\x00" + struct.pack("<I", 0) + b"\x00\xff"
+    tail = self._compressor.copy().flush()
+    return b"".join([header, *self._body, tail, struct.pack("<II", self._crc, self._size & 0xFFFFFFFF)])
+
+
 def write_tidy_csv(path: str, config: TrainConfig, points, hparams,
                    metrics: Mapping[str, np.ndarray] | Sequence[Mapping[str, np.ndarray]]) -> None:
-  """One row per run x iteration; every traced hyperparameter in its own column; gzip'd (`path`: a sweep's
-  `RESULTS`), the same rows giving the same bytes. `metrics`: name -> [runs, iterations], or a list of such
-  blocks of consecutive runs whose iteration counts may differ (a sweep in progress: the finished groups,
-  then the current one so far); runs past `points` (padding) are left out."""
-  blocks = [metrics] if isinstance(metrics, Mapping) else list(metrics)
-  metric_names = ["samples"] + sorted(k for k in blocks[0] if k != "samples")
-  buffer = io.StringIO()
-  writer = csv.writer(buffer)
-  writer.writerow(["run", "env", "algo"] + list(TRACED_FIELDS) + ["iteration"] + metric_names)
-  run = 0
-  for block in blocks:
-    num_runs, num_iterations = block["samples"].shape
-    for index in range(min(num_runs, len(points) - run)):
-      head = [run, config.env, config.algo] + [csv_number(hparams[run][name]) for name in TRACED_FIELDS]
-      for it in range(num_iterations):
-        writer.writerow(head + [it + 1] + [csv_number(block[name][index, it]) for name in metric_names])
-      run += 1
-  metadata.write_atomic(path, gzip_bytes(buffer.getvalue()))
-
-
-def gzip_bytes(text: str) -> bytes:
-  """`text` as gzip'd UTF-8 with no time or file name in the header, so equal texts give equal bytes (a
-  resumed sweep's files byte-identical to an uninterrupted one's)."""
-  buffer = io.BytesIO()  # no name: the header's name field stays empty
-  with gzip.GzipFile(fileobj=buffer, mode="wb", compresslevel=COMPRESS_LEVEL, mtime=0) as f:
-    f.write(text.encode("utf-8"))
-  return buffer.getvalue()
+  """The `ResultsTable` of `metrics` written at once: name -> [runs, iterations], or a list of such blocks of
+  consecutive runs (groups) whose iteration counts may differ."""
+  ResultsTable(path, config, points, hparams).extend([metrics] if isinstance(metrics, Mapping) else list(metrics))
 
 
 def open_results(folder: str) -> IO[str]:

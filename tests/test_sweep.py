@@ -125,6 +125,28 @@ def test_results_are_gzip_and_the_same_rows_give_the_same_bytes(swept, tmp_path)
   assert again[0].read_bytes() == again[1].read_bytes() == written
 
 
+def test_a_results_table_grown_chunk_by_chunk_is_byte_identical_to_one_written_at_once(swept, tmp_path):
+  """Each chunk appends only its rows (group by group, iteration by iteration): however the rows came in,
+  the same bytes; and the same rows as the one-block table, in another order."""
+  result, _ = swept
+  m = result.metrics
+  groups = [{k: v[:5] for k, v in m.items()}, {k: v[5:] for k, v in m.items()}]  # 8 runs as 5 + 3
+  once = tmp_path / "once.csv.gz"
+  sweep_files.write_tidy_csv(str(once), CONFIG, result.points, result.hparams, groups)
+  grown = sweep_files.ResultsTable(str(tmp_path / "grown.csv.gz"), CONFIG, result.points, result.hparams)
+  for done in (1, 4, 6):
+    grown.extend([{k: v[:, :done] for k, v in groups[0].items()}])
+  for done in (2, 3, 6):
+    grown.extend([groups[0], {k: v[:, :done] for k, v in groups[1].items()}])
+  assert (tmp_path / "grown.csv.gz").read_bytes() == once.read_bytes()
+  lines = gzip.decompress(once.read_bytes()).decode().splitlines()
+  assert lines[1].split(",")[0] == "0" and lines[2].split(",")[0] == "1"  # iteration 1 of every run first
+  whole = gzip.decompress((swept[1] / sweep_files.RESULTS).read_bytes()).decode().splitlines()
+  assert lines[0] == whole[0] and sorted(lines[1:]) == sorted(whole[1:])
+  with pytest.raises(ValueError, match="grew after"):
+    grown.extend([{k: np.concatenate([v, v[:, -1:]], axis=1) for k, v in groups[0].items()}, groups[1]])
+
+
 def test_a_folder_of_an_older_version_with_a_plain_results_csv_reads_the_same(swept, tmp_path):
   from experiments.sweep_results import read_sweep
 
