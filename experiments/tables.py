@@ -13,7 +13,7 @@ import numpy as np
 from experiments import paper_values
 from experiments.studies import (ALGO_LABELS, CONSTRAINED_ALGOS, SENSITIVITY, SPEED_TASKS, UNSEEN_SEEDS, SweepSpec,
                                  figure1_specs, thresholds_specs)
-from experiments.sweep_results import SweepRuns, read_json, read_sweep, seed_statistic
+from experiments.sweep_results import SweepRuns, draws_interval, ratio_draws, read_json, read_sweep, seed_statistic
 from focops_jax import metadata, names, outputs
 from focops_jax.thresholds import THRESHOLD_FRACTIONS, THRESHOLDS_FILE
 
@@ -168,30 +168,39 @@ def _pm(stat: Any) -> str:
 
 def build_sensitivity(root: str, table: str, envs: Sequence[str], values: Sequence[float] | None = None) -> None:
   """App. I: per grid value and task, the seed-mean last-100-episode return and cost divided by those of
-  unconstrained PPO at the same samples; 'all' is the mean over the tasks."""
+  unconstrained PPO at the same samples, with a bootstrap 95% interval (the grid's and PPO's seeds resampled
+  each on their own); 'all' is the mean over the tasks, its interval from the same draws."""
   algo, axis, default_values, paper = SENSITIVITY[table]
   values = tuple(default_values if values is None else values)
   ppo = {env: read_sweep(SweepSpec(env, "ppo", "unconstrained").folder(root)) for env in envs}
   grid = {env: read_sweep(SweepSpec(env, algo, axis).folder(root)) for env in envs}
   normalised: dict[float, dict[str, tuple[float, float]]] = {}
+  intervals: dict[float, dict[str, tuple[tuple[float, float], tuple[float, float]]]] = {}
+  ret = names.RETURN_ITER_MEAN
   for value in values:
-    normalised[value] = {}
+    normalised[value], intervals[value], draws = {}, {}, {}
     for env in envs:
       runs, base = grid[env], ppo[env]
       chosen = runs.select(**{axis: value})
-      ret = names.RETURN_ITER_MEAN
-      reward = np.nanmean(runs.last100(ret)[chosen]) / np.nanmean(base.last100(ret))
-      cost = np.nanmean(runs.last100(runs.cost_key)[chosen]) / np.nanmean(base.last100(base.cost_key))
-      normalised[value][env] = (float(reward), float(cost))
-    normalised[value]["all"] = tuple(float(np.mean([normalised[value][e][i] for e in envs])) for i in (0, 1))
+      cells = [ratio_draws(runs.last100(key)[chosen], base.last100(base_key), seed=i)
+               for i, (key, base_key) in enumerate(((ret, ret), (runs.cost_key, base.cost_key)))]
+      normalised[value][env] = tuple(point for point, _ in cells)
+      intervals[value][env] = tuple(draws_interval(point, d) for point, d in cells)
+      draws[env] = [d for _, d in cells]
+    means = tuple(float(np.mean([normalised[value][e][i] for e in envs])) for i in (0, 1))
+    normalised[value]["all"] = means
+    intervals[value]["all"] = tuple(draws_interval(means[i], np.mean([draws[e][i] for e in envs], axis=0))
+                                    for i in (0, 1))
   doc = {"study": f"{table} (App. I): {ALGO_LABELS[algo]} over {axis}, normalised by unconstrained PPO",
-         "rows": [{axis: v, **{e: list(r) for e, r in row.items()}} for v, row in normalised.items()],
+         "rows": [{axis: v, **{e: list(r) for e, r in row.items()},
+                   "intervals": {e: [list(i) for i in cell] for e, cell in intervals[v].items()}}
+                  for v, row in normalised.items()],
          **_provenance(root)}
   outputs.write_json(os.path.join(root, f"{table}.json"), doc)
   columns = list(envs) + (["all"] if len(envs) > 1 else [])  # a mean over one task would repeat its column
   seeds = sorted({len(grid[env].select(**{axis: v})) for env in envs for v in values})
   lines = [f"{ALGO_LABELS[algo]} over {axis}: reward / cost normalised by unconstrained PPO, seed means "
-           f"({'/'.join(map(str, seeds))} seeds a cell); each cell ours "
+           f"({'/'.join(map(str, seeds))} seeds a cell) [bootstrap 95% interval]; each cell ours "
            + ("(paper's in brackets; the paper's 'all' is over its six tasks)" if "all" in columns
               else "(paper's in brackets)"), "",
            f"| {axis} | " + " | ".join(f"{c} reward | {c} cost" for c in columns) + " |",
@@ -203,7 +212,8 @@ def build_sensitivity(root: str, table: str, envs: Sequence[str], values: Sequen
       if c == "all" and set(envs) != set(SPEED_TASKS):  # the paper's mean is over its six tasks
         theirs = None
       for i in (0, 1):
-        cells.append(f"{row[c][i]:.2f}" + (f" ({theirs[i]:.2f})" if theirs else ""))
+        low, high = intervals[value][c][i]
+        cells.append(f"{row[c][i]:.2f} [{low:.2f}, {high:.2f}]" + (f" ({theirs[i]:.2f})" if theirs else ""))
     lines.append(f"| {value:g} | " + " | ".join(cells) + " |")
   metadata.write_atomic(os.path.join(root, f"{table}.md"), "\n".join(lines) + "\n")
 

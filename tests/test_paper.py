@@ -134,9 +134,25 @@ def test_table5_is_normalised_by_unconstrained_ppo(root):
     expected = np.nanmean(grid.last100(ret)[chosen]) / np.nanmean(ppo.last100(ret))
     assert row["probe-speed"][0] == pytest.approx(expected)
     assert row["all"] == pytest.approx(row["probe-speed"])
+    for (low, high), point in zip(row["intervals"]["probe-speed"], row["probe-speed"]):
+      assert low <= point <= high
+    np.testing.assert_allclose(row["intervals"]["all"], row["intervals"]["probe-speed"])  # one task: its own
   text = open(os.path.join(root, "table5.md")).read()
   assert "| 1.5 |" in text and "(" not in text.split("| 1.5 |")[1].split("\n")[0]  # no paper value for probes
   assert "all reward" not in text and "(2 seeds a cell)" in text  # one task: no mean-over-tasks column
+
+
+def test_a_ratio_of_seed_means_resamples_each_side_and_ignores_seeds_without_an_episode():
+  point, draws = sweep_results.ratio_draws(np.array([1.0, 3.0, np.nan]), np.array([2.0, 2.0]))
+  assert point == 1.0 and draws.shape == (1000,)
+  assert set(np.round(draws, 6)) <= {0.5, 1.0, 1.5}  # the numerator's resamples over a constant denominator
+  low, high = sweep_results.draws_interval(point, draws)
+  assert low < 1.0 < high and high - 1.0 == pytest.approx(1.0 - low)
+  point, draws = sweep_results.ratio_draws(np.array([2.0, 2.0]), np.array([1.0, 4.0]))
+  assert point == pytest.approx(0.8) and set(np.round(draws, 6)) <= {2.0, 0.8, 0.5}
+  assert sweep_results.draws_interval(1.0, np.full(10, 1.0)) == (1.0, 1.0)
+  point, draws = sweep_results.ratio_draws(np.array([np.nan]), np.array([1.0]))
+  assert np.isnan(point) and np.isnan(draws).all()
 
 
 def test_an_unknown_study_input_fails_with_a_message(tmp_path, capsys):
@@ -208,18 +224,19 @@ def test_table4_refuses_to_keep_a_row_its_sweep_no_longer_gives(tmp_path):
 
 
 @pytest.mark.parametrize("table", ["table5", "table6", "table7", "table8"])
-def test_a_committed_sensitivity_table_is_what_its_committed_sweeps_give(table, tmp_path):
-  """results/cpu-2core/tableN.json rebuilt from the committed sweep folders (a copy, so nothing is rewritten)."""
-  path = os.path.join(RESULTS, f"{table}.json")
+@pytest.mark.parametrize("results", [RESULTS, os.path.join(os.path.dirname(RESULTS), "nvidia-h200-fast")])
+def test_a_committed_sensitivity_table_is_what_its_committed_sweeps_give(table, results, tmp_path):
+  """results/<root>/tableN.json rebuilt from the committed sweep folders (a copy, so nothing is rewritten)."""
+  path = os.path.join(results, f"{table}.json")
   if not os.path.exists(path):
     pytest.skip(f"no committed {table}")
   committed = json.load(open(path))["rows"]
   axis = studies.SENSITIVITY[table][1]
-  envs = sorted(set(committed[0]) - {axis, "all"})
+  envs = [key for key in committed[0] if key not in (axis, "all", "intervals")]  # in the table's order
   values = [row[axis] for row in committed]
   for spec in studies.sensitivity_specs(table, envs, values):
-    shutil.copytree(spec.folder(RESULTS), spec.folder(str(tmp_path)))
+    shutil.copytree(spec.folder(results), spec.folder(str(tmp_path)))
   tables.build_sensitivity(str(tmp_path), table, envs, values)
   rebuilt = json.load(open(tmp_path / f"{table}.json"))["rows"]
   assert rebuilt == committed
-  assert open(tmp_path / f"{table}.md").read() == open(os.path.join(RESULTS, f"{table}.md")).read()
+  assert open(tmp_path / f"{table}.md").read() == open(os.path.join(results, f"{table}.md")).read()
