@@ -96,7 +96,9 @@ def _trained(algo):
   return cfg, float(hp.cost_threshold), jax.device_get(metrics)
 
 
-@pytest.mark.parametrize("algo", BASELINES)
+# TRPO-L under -m slow (52 s): CPO learns the probe through the same second-order step in the default run
+@pytest.mark.parametrize("algo", [pytest.param(a, marks=pytest.mark.slow) if a == "trpo_lagrangian" else a
+                                  for a in BASELINES])
 def test_learns_the_speed_limit_probe(algo):
   """The return over the second half beats the first episodes' by 20. The constrained algorithms' J_C-hat,
   averaged from the first batch over b to the end, is within 10% of b; PPO's is well past it.

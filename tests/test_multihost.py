@@ -103,6 +103,8 @@ def test_two_processes_write_the_folder_of_a_one_process_sweep(workdir, referenc
   assert "group 1/1" not in (workdir / "two-1.log").read_text()  # process 0 alone reports
 
 
+# slow (52 s, two processes): the default run keeps the two-process sweep against the one-process one
+@pytest.mark.slow
 def test_a_killed_process_stops_the_other_and_a_resume_on_one_process_ends_the_same(workdir, reference):
   out, port = workdir / "killed", _port()
   with _log(workdir, "killed-1.log") as log1, _log(workdir, "killed-0.err") as err0:

@@ -37,6 +37,9 @@ def test_thresholds_are_fractions_of_unconstrained_ppo_cost(root):
       (row["25%"], row["50%"], row["75%"]))
 
 
+# slow (2 min on 2 cores): the default run builds Table 4 and Figure 1 on a root where only FOCOPS ran (below)
+# and checks the committed Table 4's choices
+@pytest.mark.slow
 def test_figure1_and_table4_from_the_same_sweeps(root, capsys):
   assert paper.main(["figure1", "--out", root] + TINY) == 0
   assert os.path.getsize(os.path.join(root, "figure1.png")) > 10_000
@@ -224,7 +227,8 @@ def test_table4_refuses_to_keep_a_row_its_sweep_no_longer_gives(tmp_path):
 
 
 @pytest.mark.parametrize("table", ["table5", "table6", "table7", "table8"])
-@pytest.mark.parametrize("results", [RESULTS, os.path.join(os.path.dirname(RESULTS), "nvidia-h200-fast")])
+@pytest.mark.parametrize("results", [RESULTS, os.path.join(os.path.dirname(RESULTS), "nvidia-h200-fast")],
+                         ids=["cpu-2core", "nvidia-h200-fast"])
 def test_a_committed_sensitivity_table_is_what_its_committed_sweeps_give(table, results, tmp_path):
   """results/<root>/tableN.json rebuilt from the committed sweep folders (a copy, so nothing is rewritten)."""
   path = os.path.join(results, f"{table}.json")

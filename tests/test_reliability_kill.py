@@ -163,7 +163,7 @@ def test_sweep_killed_mid_run_resumes_to_exactly_the_rows_of_an_uninterrupted_sw
   assert status[:2] == ["ok", "ok"] and all(s.startswith("nonfinite at iteration") for s in status[2:])
 
 
-@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+@pytest.mark.parametrize("signum", [signal.SIGTERM, pytest.param(signal.SIGINT, marks=pytest.mark.slow)])  # one signal by default
 def test_train_stopped_by_a_signal_checkpoints_where_it_stopped_and_resumes_to_the_same_bits(tmp_path, signum):
   iterations = 30
   flags = ["train", "--env", "probe-speed", "--num-envs", "4", "--unroll-length", "16", "--minibatch-size", "16",
@@ -190,6 +190,8 @@ def test_train_stopped_by_a_signal_checkpoints_where_it_stopped_and_resumes_to_t
   _assert_same_final_checkpoint(str(stopped / "checkpoints"), str(reference / "checkpoints"))
 
 
+# slow (63 s): a sweep stopped by a signal is the default run's test_paper study-stop test; a killed sweep's resume is above
+@pytest.mark.slow
 def test_sweep_stopped_by_sigterm_checkpoints_in_its_group_and_resumes_to_the_same_rows(tmp_path):
   iterations = 10
   flags = ["sweep", "--env", "probe-speed", "--seeds", "3", "--samples", str(32 * iterations), "--num-envs", "2",
