@@ -13,7 +13,6 @@ import dataclasses
 import json
 import math
 import os
-import statistics
 from typing import Any
 
 import numpy as np
@@ -87,9 +86,14 @@ def read_sweep(folder: str) -> SweepRuns:
 
 def seed_statistic(values: np.ndarray) -> tuple[float, float, float]:
   """Bootstrap mean and normal 95% interval over seeds, ignoring seeds without a finished episode."""
-  finite = np.asarray(values, np.float64)
-  finite = finite[np.isfinite(finite)]
+  finite = _finite(values)
   return bootstrap_mean_ci(finite) if finite.size else (math.nan, math.nan, math.nan)
+
+
+def _finite(values: np.ndarray) -> np.ndarray:
+  """The seeds' values without those of seeds that finished no episode (NaN)."""
+  array = np.asarray(values, np.float64)
+  return array[np.isfinite(array)]
 
 
 def curve_band(curves: np.ndarray) -> np.ndarray:
@@ -97,25 +101,13 @@ def curve_band(curves: np.ndarray) -> np.ndarray:
   return np.array([seed_statistic(curves[:, i]) for i in range(curves.shape[1])])
 
 
-
 def ratio_draws(numerator: np.ndarray, denominator: np.ndarray, num_bootstrap: int = 1000,
                 seed: int = 0) -> tuple[float, np.ndarray]:
   """mean(numerator) / mean(denominator) over seeds (those with a finished episode), and `num_bootstrap`
   draws of it, each seed set resampled with replacement on its own (the two are independent runs)."""
   rng = np.random.default_rng(seed)
-  parts = []
-  for values in (numerator, denominator):
-    finite = np.asarray(values, np.float64)
-    finite = finite[np.isfinite(finite)]
-    if not finite.size:
-      return math.nan, np.full(num_bootstrap, math.nan)
-    parts.append(finite)
+  parts = [_finite(numerator), _finite(denominator)]
+  if not all(part.size for part in parts):
+    return math.nan, np.full(num_bootstrap, math.nan)
   draws = [np.mean(v[rng.integers(0, v.size, size=(num_bootstrap, v.size))], axis=1) for v in parts]
   return float(np.mean(parts[0]) / np.mean(parts[1])), draws[0] / draws[1]
-
-
-def draws_interval(point: float, draws: np.ndarray, confidence: float = 0.95) -> tuple[float, float]:
-  """The normal 95% interval around `point` from bootstrap `draws`, as `seed_statistic`'s."""
-  z = statistics.NormalDist().inv_cdf(0.5 + confidence / 2.0)
-  spread = float(np.std(draws, ddof=1))
-  return point - z * spread, point + z * spread

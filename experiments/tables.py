@@ -13,8 +13,9 @@ import numpy as np
 from experiments import paper_values
 from experiments.studies import (ALGO_LABELS, CONSTRAINED_ALGOS, SENSITIVITY, SPEED_TASKS, UNSEEN_SEEDS, SweepSpec,
                                  figure1_specs, thresholds_specs)
-from experiments.sweep_results import SweepRuns, draws_interval, ratio_draws, read_json, read_sweep, seed_statistic
+from experiments.sweep_results import SweepRuns, ratio_draws, read_json, read_sweep, seed_statistic
 from focops_jax import metadata, names, outputs
+from focops_jax.stats import normal_interval
 from focops_jax.thresholds import THRESHOLD_FRACTIONS, THRESHOLDS_FILE
 
 
@@ -185,11 +186,11 @@ def build_sensitivity(root: str, table: str, envs: Sequence[str], values: Sequen
       cells = [ratio_draws(runs.last100(key)[chosen], base.last100(base_key), seed=i)
                for i, (key, base_key) in enumerate(((ret, ret), (runs.cost_key, base.cost_key)))]
       normalised[value][env] = tuple(point for point, _ in cells)
-      intervals[value][env] = tuple(draws_interval(point, d) for point, d in cells)
+      intervals[value][env] = tuple(normal_interval(point, d) for point, d in cells)
       draws[env] = [d for _, d in cells]
     means = tuple(float(np.mean([normalised[value][e][i] for e in envs])) for i in (0, 1))
     normalised[value]["all"] = means
-    intervals[value]["all"] = tuple(draws_interval(means[i], np.mean([draws[e][i] for e in envs], axis=0))
+    intervals[value]["all"] = tuple(normal_interval(means[i], np.mean([draws[e][i] for e in envs], axis=0))
                                     for i in (0, 1))
   doc = {"study": f"{table} (App. I): {ALGO_LABELS[algo]} over {axis}, normalised by unconstrained PPO",
          "rows": [{axis: v, **{e: list(r) for e, r in row.items()},

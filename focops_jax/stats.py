@@ -36,9 +36,15 @@ def bootstrap_mean_ci(values: Sequence[float] | np.ndarray, num_bootstrap: int =
   mean = float(np.mean(array))
   rng = np.random.default_rng(seed)
   indices = rng.integers(0, array.size, size=(int(num_bootstrap), array.size))
-  spread = float(np.std(np.mean(array[indices], axis=1), ddof=1))
+  return (mean, *normal_interval(mean, np.mean(array[indices], axis=1), confidence))
+
+
+def normal_interval(point: float, draws: np.ndarray, confidence: float = 0.95) -> tuple[float, float]:
+  """(low, high): point -/+ z * std(`draws`), the bootstrap draws of the statistic, z the normal quantile of
+  `confidence` (1.96 for 0.95)."""
+  spread = float(np.std(draws, ddof=1))
   z = statistics.NormalDist().inv_cdf(0.5 + confidence / 2.0)
-  return mean, mean - z * spread, mean + z * spread
+  return point - z * spread, point + z * spread
 
 
 def last_episodes_mean(values: np.ndarray, episodes: np.ndarray, count: int = 100) -> float:

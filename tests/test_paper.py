@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from experiments import paper, studies, sweep_results, tables
-from focops_jax import names, presets, provenance
+from focops_jax import names, presets, provenance, stats
 from focops_jax.config import paper_config
 from focops_jax.thresholds import calibrated_thresholds
 
@@ -149,11 +149,11 @@ def test_a_ratio_of_seed_means_resamples_each_side_and_ignores_seeds_without_an_
   point, draws = sweep_results.ratio_draws(np.array([1.0, 3.0, np.nan]), np.array([2.0, 2.0]))
   assert point == 1.0 and draws.shape == (1000,)
   assert set(np.round(draws, 6)) <= {0.5, 1.0, 1.5}  # the numerator's resamples over a constant denominator
-  low, high = sweep_results.draws_interval(point, draws)
+  low, high = stats.normal_interval(point, draws)
   assert low < 1.0 < high and high - 1.0 == pytest.approx(1.0 - low)
   point, draws = sweep_results.ratio_draws(np.array([2.0, 2.0]), np.array([1.0, 4.0]))
   assert point == pytest.approx(0.8) and set(np.round(draws, 6)) <= {2.0, 0.8, 0.5}
-  assert sweep_results.draws_interval(1.0, np.full(10, 1.0)) == (1.0, 1.0)
+  assert stats.normal_interval(1.0, np.full(10, 1.0)) == (1.0, 1.0)
   point, draws = sweep_results.ratio_draws(np.array([np.nan]), np.array([1.0]))
   assert np.isnan(point) and np.isnan(draws).all()
 
