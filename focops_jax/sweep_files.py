@@ -42,10 +42,10 @@ class ResultsTable:
 
   Rows go group by group and, within a group, iteration by iteration (all its runs' iteration 1, then 2, ...),
   so each chunk's rows are appended: only they are formatted and compressed (a rewrite of the whole table
-  after every chunk grew with the square of the iterations: 5.7 s per rewrite at the end of a 100-run paper
-  grid on 2 CPU cores, with the GPU idle meanwhile). The same rows give the same bytes however they came in
-  (deflate's output does not depend on how its input is split), so a resumed sweep's file is byte-identical
-  to an uninterrupted one's; no time or file name in the gzip header.
+  after every chunk grew with the square of the iterations, the GPU idle meanwhile: 154 s over a 100-run
+  paper grid's 61 chunks on 2 CPU cores against 4.8 s appended, benchmarks/results_table.py). The same rows
+  give the same bytes however they came in (deflate's output does not depend on how its input is split), so
+  a resumed sweep's file is byte-identical to an uninterrupted one's; no time or file name in the header.
   """
 
   def __init__(self, path: str, config: TrainConfig, points: Sequence[Mapping[str, Any]],

@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from benchmarks import results_io, steps_per_sec
+from benchmarks import results_io, results_table, steps_per_sec
 
 REQUIRED = ("kind", "env", "num_envs", "num_runs", "unroll_length", "batch_size", "steps_per_sec", "compile_s")
 
@@ -194,3 +194,14 @@ def test_env_benchmark_rows_carry_physics_and_actions_and_anchor_rows_their_kind
   assert all(r["steps_per_sec"] > 0 for r in rows)
   with pytest.raises(SystemExit):  # an unknown profile is refused before anything compiles
     env_bench.main(["--envs", "probe-speed", "--physics", "exact", "--out", str(out)])
+
+
+def test_results_table_benchmark_times_both_writers_and_they_write_the_same_rows(tmp_path):
+  import gzip
+
+  row = results_table.measure(num_runs=3, num_iterations=10, chunk=4, folder=str(tmp_path))
+  assert row["chunks"] == 3 and row["rewrite_total_s"] > 0 and row["append_total_s"] > 0
+  assert row["append_worst_chunk_s"] <= row["append_total_s"]
+  texts = [gzip.decompress((tmp_path / f"{name}.csv.gz").read_bytes()).decode().splitlines()
+           for name in ("rewrite", "append")]
+  assert len(texts[0]) == 1 + 3 * 10 and texts[0] == texts[1]  # one block: the same rows in the same order
