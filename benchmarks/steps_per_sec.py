@@ -10,6 +10,8 @@ Rows (benchmarks/results/<device-slug>.json, see benchmarks/results_io.py):
   brax_ppo  brax.training.agents.ppo.train on the same MJX task and the same num_envs, unroll length,
             minibatch count and epochs (its own 'training/sps', eval and compile excluded)
   focops rows with num_runs > 1: a vmapped grid of runs at the paper's per-run settings; aggregate steps/s
+  --layouts 32x64 128x16 256x8: those run rows at each rollout layout (envs x unroll steps), the minibatch
+            size and epochs kept, so the batch's work is the same and only its shape changes (issue #46 item 4)
 Every row carries the task's physics profile (`--physics`, envs_mjx/physics.py).
 """
 
@@ -120,6 +122,27 @@ def measure_brax_ppo(s: Setting, iterations: int, lock_path: str | None = None) 
               sps_per_epoch=sps)
 
 
+def parse_layout(text: str) -> tuple[int, int]:
+  """'128x16' -> (128 envs, 16 unroll steps)."""
+  try:
+    num_envs, unroll = (int(part) for part in text.lower().split("x"))
+  except ValueError:
+    raise argparse.ArgumentTypeError(f"a layout is ENVSxSTEPS, e.g. 128x16, not {text!r}") from None
+  if num_envs < 1 or unroll < 1:
+    raise argparse.ArgumentTypeError(f"a layout's envs and steps must be >= 1, not {text!r}")
+  return num_envs, unroll
+
+
+def layout_setting(paper: Setting, num_envs: int, unroll: int) -> Setting:
+  """The paper's per-run setting collected as `num_envs` x `unroll`, with its minibatch size and epochs."""
+  minibatch = paper.batch_size // paper.num_minibatches
+  batch = num_envs * unroll
+  if batch % minibatch:
+    raise ValueError(f"layout {num_envs}x{unroll}: its batch of {batch} is not a multiple of the minibatch "
+                     f"size {minibatch}")
+  return dataclasses.replace(paper, num_envs=num_envs, unroll_length=unroll, num_minibatches=batch // minibatch)
+
+
 def suite(name: str) -> dict[str, Any]:
   if name == "smoke":  # CI: a probe env (no MJX compile), every code path once
     return dict(env="probe-speed", widths=[4], unroll=8, minibatches=2, epochs=2, iterations=2,
@@ -144,6 +167,9 @@ def main(argv=None) -> int:
   parser.add_argument("--out", default=None)
   parser.add_argument("--widths", type=int, nargs="*", default=None, help="num_envs values (default: the suite's)")
   parser.add_argument("--runs", type=int, nargs="*", default=None, help="vmapped run counts (default: the suite's)")
+  parser.add_argument("--layouts", type=parse_layout, nargs="*", default=None,
+                      help="rollout layouts ENVSxSTEPS for the run rows, minibatch size and epochs kept (default: "
+                           "the suite's paper setting, e.g. 32x64)")
   parser.add_argument("--lock", default=None,
                       help="file lock serialising the timed sections of parallel benchmark processes")
   parser.add_argument("--env-steps", type=int, default=None, help="steps per env-only scan (default: the suite's)")
@@ -170,6 +196,11 @@ def main(argv=None) -> int:
       cfg[name] = value
       if name == "iterations":
         cfg["paper_runs_iterations"] = value
+  paper = dataclasses.replace(cfg["paper"], physics=args.physics)
+  try:
+    layouts = [paper] if args.layouts is None else [layout_setting(paper, e, u) for e, u in args.layouts]
+  except ValueError as error:
+    parser.error(str(error))
   from focops_jax import probe_envs  # noqa: F401  (registers probe-* envs, used by the smoke suite)
   env = args.env or cfg["env"]
   out = args.out or results_io.default_results_path()
@@ -202,9 +233,10 @@ def main(argv=None) -> int:
     if cfg["brax"] and "brax_ppo" not in args.skip:
       record(measure_brax_ppo(s, cfg["iterations"], lock_path=args.lock))
   if "runs" not in args.skip:
-    paper = dataclasses.replace(cfg["paper"], env=env, physics=args.physics)
-    for runs in cfg["runs"] if args.runs is None else args.runs:
-      record(measure_focops(paper, cfg["paper_runs_iterations"], num_runs=runs, lock_path=args.lock))
+    for layout in layouts:
+      for runs in cfg["runs"] if args.runs is None else args.runs:
+        record(measure_focops(dataclasses.replace(layout, env=env), cfg["paper_runs_iterations"], num_runs=runs,
+                              lock_path=args.lock))
   return 0
 
 

@@ -37,6 +37,26 @@ def test_widths_runs_and_skip_pick_the_rows_under_a_lock(tmp_path):
   assert sorted(str(r.get("tag")) for r in rows) == ["None", "cmdbuf"]
 
 
+def test_layouts_give_run_rows_of_each_shape_with_the_minibatch_size_kept(tmp_path):
+  out = tmp_path / "bench.json"
+  argv = ["--suite", "smoke", "--skip", "env_only", "focops", "--runs", "1", "--layouts", "4x16", "2x32", "8x4",
+          "--out", str(out)]
+  assert steps_per_sec.main(argv) == 0
+  rows = json.loads(out.read_text())["rows"]
+  # the smoke suite's paper setting: 4 envs x 16 steps in 2 minibatches of 32, 2 epochs
+  assert sorted((r["num_envs"], r["unroll_length"], r["num_minibatches"]) for r in rows) == [
+      (2, 32, 2), (4, 16, 2), (8, 4, 1)]
+  assert all(r["epochs_mean"] == 2.0 and r["num_runs"] == 1 for r in rows)
+
+
+@pytest.mark.parametrize("layout", ["3x5", "4by16", "0x64"])
+def test_a_bad_layout_is_refused_before_any_compile(layout, capsys):
+  with pytest.raises(SystemExit) as exit_info:
+    steps_per_sec.main(["--suite", "smoke", "--layouts", layout])
+  assert exit_info.value.code == 2
+  assert "layout" in capsys.readouterr().err
+
+
 def test_merge_rows_replaces_rows_with_the_same_key(tmp_path):
   path = str(tmp_path / "r.json")
   row = dict(kind="env_only", env="x", num_envs=1, num_runs=1, unroll_length=5, steps_per_sec=1.0)
