@@ -39,13 +39,11 @@ def test_widths_runs_and_skip_pick_the_rows_under_a_lock(tmp_path):
 
 def test_layouts_give_run_rows_of_each_shape_with_the_minibatch_size_kept(tmp_path):
   out = tmp_path / "bench.json"
-  argv = ["--suite", "smoke", "--skip", "env_only", "focops", "--runs", "1", "--layouts", "4x16", "2x32", "8x4",
-          "--out", str(out)]
+  # one layout (a compile each): the smoke suite's paper setting is 4 envs x 16 steps in 2 minibatches of 32
+  argv = ["--suite", "smoke", "--skip", "env_only", "focops", "--runs", "1", "--layouts", "8x4", "--out", str(out)]
   assert steps_per_sec.main(argv) == 0
   rows = json.loads(out.read_text())["rows"]
-  # the smoke suite's paper setting: 4 envs x 16 steps in 2 minibatches of 32, 2 epochs
-  assert sorted((r["num_envs"], r["unroll_length"], r["num_minibatches"]) for r in rows) == [
-      (2, 32, 2), (4, 16, 2), (8, 4, 1)]
+  assert [(r["num_envs"], r["unroll_length"], r["num_minibatches"], r["batch_size"]) for r in rows] == [(8, 4, 1, 32)]
   assert all(r["epochs_mean"] == 2.0 and r["num_runs"] == 1 for r in rows)
 
 

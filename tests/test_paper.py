@@ -69,9 +69,15 @@ def test_figure1_and_table4_from_the_same_sweeps(root, capsys):
   assert "FOCOPS (paper)" in open(os.path.join(root, "table4.md")).read()
 
 
+TINY_SCALE = studies.Scale(seeds=2, samples=896, progress_every=7, checkpoint_every=7, config_overrides=(
+    ("num_envs", 4), ("unroll_length", 16), ("minibatch_size", 16), ("num_epochs", 2), ("critic_iterations", 2)))
+
+
 def test_table4_and_figure1_of_a_root_where_only_focops_ran(root, tmp_path):
-  assert paper.main(["figure1", "--out", root] + TINY) == 0  # the four sweeps (read back if the test above ran)
-  focops = studies.SweepSpec("probe-speed", "focops", "default")
+  # Figure 1's FOCOPS and CPO sweeps, as `paper figure1` runs them (read back if the test above ran); the
+  # other two algorithms' are not needed here
+  focops, cpo = studies.SweepSpec("probe-speed", "focops", "default"), studies.SweepSpec("probe-speed", "cpo", "default")
+  studies.run_specs([focops, cpo], root, TINY_SCALE, study="figure1")
   shutil.copytree(focops.folder(root), focops.folder(str(tmp_path)))
   assert paper.main(["table4", "--out", str(tmp_path), "--build-only"] + TINY) == 0
   rows = {r["algo"]: r for r in json.load(open(tmp_path / "table4.json"))["rows"]}
@@ -88,7 +94,6 @@ def test_table4_and_figure1_of_a_root_where_only_focops_ran(root, tmp_path):
   assert len(lines) == 14 and all(line.split(",")[1] == "FOCOPS" for line in lines)
   tables.build_table4(str(tmp_path), envs=(), keep_other_tasks=True)  # not-run rows are kept while still so
   assert open(tmp_path / "table4.md").read() == table
-  cpo = studies.SweepSpec("probe-speed", "cpo", "default")
   shutil.copytree(cpo.folder(root), cpo.folder(str(tmp_path)))
   with pytest.raises(ValueError, match="has finished since"):
     tables.build_table4(str(tmp_path), envs=(), keep_other_tasks=True)

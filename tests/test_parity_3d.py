@@ -159,6 +159,7 @@ def jit_raw(raw) -> CompiledEnv:
                      jax.jit(jax.vmap(raw.step), compiler_options=FAST_COMPILE))
 
 
+@pytest.mark.slow  # a diagnosis of the default's gap (docs/envs.md); the pyramidal test below runs by default
 def test_ant_with_elliptic_cones_matches_gymnasium():
   elliptic = EllipticAnt()
   env = jit_raw(elliptic)
