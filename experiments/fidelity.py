@@ -56,8 +56,40 @@ def load_sweep(folder: str) -> tuple[Any, int, dict[str, Any]]:
   return saved_policy.config_from_json(meta["config"], path), int(meta["num_runs"]), meta
 
 
-def play_sweep(folder: str, seeds: Sequence[int], episodes: int, log=print) -> dict[str, Any]:
-  """Every run's final policy in MJX (the sweep's physics) and in Gymnasium (as shipped), paired episodes."""
+def select_runs(folder: str, point: dict[str, float]) -> list[int]:
+  """The runs of a finished sweep at grid point `point` (e.g. {"lam": 1.5}: that λ, every seed), by summary.csv."""
+  import csv
+
+  with open(os.path.join(folder, "summary.csv"), newline="") as f:
+    rows = list(csv.DictReader(f))
+  missing = sorted(set(point) - set(rows[0]))
+  if missing:
+    raise ValueError(f"{folder}: its runs have no {', '.join(missing)} (summary.csv columns: {', '.join(rows[0])})")
+  runs = [int(r["run"]) for r in rows if all(np.isclose(float(r[k]), v) for k, v in point.items())]
+  if not runs:
+    values = {k: sorted({float(r[k]) for r in rows}) for k in point}
+    raise ValueError(f"{folder}: no run at {point}; its values: {values}")
+  return runs
+
+
+def parse_point(text: str) -> dict[str, float]:
+  """'lam=1.5,nu_max=2' -> {"lam": 1.5, "nu_max": 2.0}."""
+  point = {}
+  for item in filter(None, text.split(",")):
+    name, sep, value = item.partition("=")
+    try:
+      if not sep or not name.strip():
+        raise ValueError
+      point[name.strip()] = float(value)
+    except ValueError:
+      raise ValueError(f"--fast-point: NAME=VALUE[,NAME=VALUE], e.g. lam=1.5, not {text!r}") from None
+  return point
+
+
+def play_sweep(folder: str, seeds: Sequence[int], episodes: int, log=print,
+               runs: Sequence[int] | None = None) -> dict[str, Any]:
+  """Every run's (or `runs`') final policy in MJX (the sweep's physics) and in Gymnasium (as shipped), paired
+  episodes."""
   from focops_jax.sweep import load_run_policy
   from focops_jax import evaluate, export, gym_backend
   from focops_jax.train import make_train
@@ -67,22 +99,22 @@ def play_sweep(folder: str, seeds: Sequence[int], episodes: int, log=print) -> d
   env, task = trainer.env, trainer.env.env
   runner = evaluate.make_episode_runner(env, trainer.networks, config.obs_clip)
   gym_env = gym_backend.make_gym_env(config.env, task, "shipped")
-  runs = []
+  played = []
   try:
-    for run in range(num_runs):
+    for run in range(num_runs) if runs is None else runs:
       t0 = time.perf_counter()
       arrays = load_run_policy(folder, run)
       mjx = evaluate.evaluate(runner, arrays, seeds, episodes)
       policy = export.numpy_policy_from_params(arrays, config.obs_clip)
       gym = gym_backend.play_paired(task, gym_env, policy, runner, mjx, seeds, episodes)
-      runs.append({"mjx": mjx.episodes, "gymnasium": gym})
+      played.append({"mjx": mjx.episodes, "gymnasium": gym})
       log(f"  {os.path.basename(folder)} run {run}: {time.perf_counter() - t0:.1f} s (MJX compile "
           f"{mjx.compile_s:.1f} s)")
   finally:
     gym_env.close()
   return {"config": config, "threshold": float(trainer.hparams().cost_threshold),
-          "discounted": bool(env.threshold_is_discounted), "runs": runs, "wall_s": meta.get("wall_s"),
-          "device": meta.get("device")}
+          "discounted": bool(env.threshold_is_discounted), "runs": played, "wall_s": meta.get("wall_s"),
+          "device": meta.get("device"), "run_indices": list(range(num_runs)) if runs is None else list(runs)}
 
 
 def _pooled(runs: list[dict[str, Any]], backend: str, mode: str) -> dict[str, np.ndarray]:
@@ -269,6 +301,9 @@ def main(argv: list[str] | None = None) -> int:
   parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
   parser.add_argument("--fast", help="a finished sweep trained under physics fast")
   parser.add_argument("--gym", help="the same sweep trained under physics gym")
+  parser.add_argument("--fast-point", default=None, metavar="NAME=VALUE",
+                      help="play only the --fast sweep's runs at this grid point (e.g. lam=1.5 of a lambda grid: "
+                           "its seeds), to compare with a --gym sweep of that setting")
   parser.add_argument("--out", help="output path without suffix (.json and .md are written)")
   parser.add_argument("--variants", nargs="*", default=None, metavar="SWEEP",
                       help="play these sweeps' policies in Gymnasium with fast's edits one set at a time (--edits)")
@@ -300,6 +335,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.episodes < 1:
       raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
     fast_config, _, _ = load_sweep(args.fast)
+    fast_runs = None if args.fast_point is None else select_runs(args.fast, parse_point(args.fast_point))
     gym_config, _, _ = load_sweep(args.gym)
     if fast_config.physics == "gym" or gym_config.physics != "gym":  # any cheaper profile may be gated
       raise ValueError(f"--fast must be a sweep under a cheaper profile (fast, a candidate) and --gym a physics=gym "
@@ -313,10 +349,12 @@ def main(argv: list[str] | None = None) -> int:
   t0 = time.perf_counter()
   print(f"fidelity gate for {fast_config.env} ({fast_config.algo}): seeds {list(seeds)} x {args.episodes} episodes",
         flush=True)
-  fast, gym = play_sweep(args.fast, seeds, args.episodes), play_sweep(args.gym, seeds, args.episodes)
+  fast = play_sweep(args.fast, seeds, args.episodes, runs=fast_runs)
+  gym = play_sweep(args.gym, seeds, args.episodes)
   result = gate(fast, gym, args.tolerance)
   table = markdown(fast_config.env, result)
   doc = {"env": fast_config.env, "algo": fast_config.algo, "fast_sweep": args.fast, "gym_sweep": args.gym,
+         "fast_point": args.fast_point, "fast_runs": fast["run_indices"], "gym_runs": gym["run_indices"],
          "played": {name: _episodes_doc(played) for name, played in (("fast", fast), ("gym", gym))},
          "seeds": list(seeds), "episodes_per_seed": args.episodes, "gymnasium_physics": "shipped",
          "interval": "normal 95% bootstrap over the pooled episodes", **result,

@@ -72,6 +72,19 @@ def test_the_committed_evidence_gives_the_documented_verdicts(name, verdict):
   assert result["pass"] is verdict is doc["pass"]
 
 
+def test_a_grid_point_selects_its_runs_from_the_summary_and_bad_points_are_named(tmp_path):
+  (tmp_path / "summary.csv").write_text("run,lam,seed,return_last100\n0,0.1,0,5\n1,0.1,1,6\n2,1.5,0,7\n3,1.5,1,8\n")
+  assert fidelity.select_runs(str(tmp_path), fidelity.parse_point("lam=1.5")) == [2, 3]
+  assert fidelity.select_runs(str(tmp_path), fidelity.parse_point("lam=0.1,seed=1")) == [1]
+  with pytest.raises(ValueError, match=r"no run at .*0.1, 1.5"):
+    fidelity.select_runs(str(tmp_path), {"lam": 2.0})
+  with pytest.raises(ValueError, match="no nu_max"):
+    fidelity.select_runs(str(tmp_path), {"nu_max": 2.0})
+  for bad in ("lam", "lam=abc", "=1.5"):
+    with pytest.raises(ValueError, match="NAME=VALUE"):
+      fidelity.parse_point(bad)
+
+
 def test_variant_edits_change_what_they_say():
   """The --variants diagnosis: halfdt halves the timestep at twice the frame skip (Gym's dt kept),
   implicitfast / euler set the integrator, nodamp and newtonI_L edit the options, an unknown edit fails."""
