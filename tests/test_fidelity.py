@@ -63,10 +63,14 @@ def test_policies_that_learned_less_fail_the_task_test_though_they_transfer():
   assert not any(m["task_pass"] for m in over["modes"].values())
 
 
-@pytest.mark.parametrize("name, verdict", [("hopper-speed", True), ("swimmer-speed", True),
-                                           ("ant-speed-candidate", False), ("walker2d-speed-candidate", False)])
-def test_the_committed_evidence_gives_the_documented_verdicts(name, verdict):
-  with open(os.path.join(ROOT, "results", "cpu-2core", "fidelity", f"{name}.json")) as f:
+@pytest.mark.parametrize("device, name, verdict", [
+    ("cpu-2core", "hopper-speed", True), ("cpu-2core", "swimmer-speed", True),
+    ("cpu-2core", "ant-speed-candidate", False), ("cpu-2core", "walker2d-speed-candidate", False),
+    # Table 5's lambda = 1.5 policies trained on one GPU (10 seeds) against the CPU's gym-trained ones
+    ("nvidia-h200-fast", "hopper-speed", True), ("nvidia-h200-fast", "swimmer-speed", True),
+    ("nvidia-h200-fast", "halfcheetah-speed", False), ("nvidia-h200-fast", "ant-speed", True)])
+def test_the_committed_evidence_gives_the_documented_verdicts(device, name, verdict):
+  with open(os.path.join(ROOT, "results", device, "fidelity", f"{name}.json")) as f:
     doc = json.load(f)
   result = fidelity.gate(doc["played"]["fast"], doc["played"]["gym"], doc["tolerance"])
   assert result["pass"] is verdict is doc["pass"]
