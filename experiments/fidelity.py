@@ -19,6 +19,8 @@ The gate, per mode (docs/envs.md):
             gym-trained runs' interval top (equal or better constraint satisfaction).
 Intervals: normal 95% bootstrap, over the pooled episodes (transfer, and the table's episode statistics) or
 over the per-run means (task).
+`--fast-point lam=1.5` plays only the --fast sweep's runs at that grid point (e.g. the λ = 1.5 seeds of Table 5's
+grid), to gate a bigger study's policies against a --gym sweep of that one setting.
 Writes OUT.json (every number, with every episode) and OUT.md (the table docs/envs.md quotes);
 `--rejudge OUT.json` recomputes the gate and the table from the episodes OUT.json holds, without playing.
 
