@@ -32,7 +32,7 @@ from envs_mjx.physics import PHYSICS
 from benchmarks import envs as env_bench
 from benchmarks import results_io
 from benchmarks.common import exclusive
-from focops_jax import metadata
+from focops_jax import grid, metadata
 
 
 @dataclasses.dataclass(frozen=True)
@@ -65,7 +65,6 @@ def focops_config(s: Setting, iterations: int):
 
 
 def measure_focops(s: Setting, iterations: int, num_runs: int = 1, lock_path: str | None = None) -> dict:
-  from focops_jax import grid
   from focops_jax.train import make_train
 
   trainer = make_train(focops_config(s, iterations))
@@ -122,17 +121,6 @@ def measure_brax_ppo(s: Setting, iterations: int, lock_path: str | None = None) 
               sps_per_epoch=sps)
 
 
-def parse_layout(text: str) -> tuple[int, int]:
-  """'128x16' -> (128 envs, 16 unroll steps)."""
-  try:
-    num_envs, unroll = (int(part) for part in text.lower().split("x"))
-  except ValueError:
-    raise argparse.ArgumentTypeError(f"a layout is ENVSxSTEPS, e.g. 128x16, not {text!r}") from None
-  if num_envs < 1 or unroll < 1:
-    raise argparse.ArgumentTypeError(f"a layout's envs and steps must be >= 1, not {text!r}")
-  return num_envs, unroll
-
-
 def layout_setting(paper: Setting, num_envs: int, unroll: int) -> Setting:
   """The paper's per-run setting collected as `num_envs` x `unroll`, with its minibatch size and epochs."""
   minibatch = paper.batch_size // paper.num_minibatches
@@ -167,7 +155,7 @@ def main(argv=None) -> int:
   parser.add_argument("--out", default=None)
   parser.add_argument("--widths", type=int, nargs="*", default=None, help="num_envs values (default: the suite's)")
   parser.add_argument("--runs", type=int, nargs="*", default=None, help="vmapped run counts (default: the suite's)")
-  parser.add_argument("--layouts", type=parse_layout, nargs="*", default=None,
+  parser.add_argument("--layouts", nargs="*", default=None,
                       help="rollout layouts ENVSxSTEPS for the run rows, minibatch size and epochs kept (default: "
                            "the suite's paper setting, e.g. 32x64)")
   parser.add_argument("--lock", default=None,
@@ -196,13 +184,14 @@ def main(argv=None) -> int:
       cfg[name] = value
       if name == "iterations":
         cfg["paper_runs_iterations"] = value
-  paper = dataclasses.replace(cfg["paper"], physics=args.physics)
-  try:
-    layouts = [paper] if args.layouts is None else [layout_setting(paper, e, u) for e, u in args.layouts]
-  except ValueError as error:
-    parser.error(str(error))
-  from focops_jax import probe_envs  # noqa: F401  (registers probe-* envs, used by the smoke suite)
   env = args.env or cfg["env"]
+  paper = dataclasses.replace(cfg["paper"], env=env, physics=args.physics)
+  try:
+    layouts = [paper] if args.layouts is None else [layout_setting(paper, *grid.parse_layout(text))
+                                                    for text in args.layouts]
+  except ValueError as error:
+    parser.error(f"--layouts: {error}")
+  from focops_jax import probe_envs  # noqa: F401  (registers probe-* envs, used by the smoke suite)
   out = args.out or results_io.default_results_path()
   print(f"device: {metadata.device_name()} -> {out}", flush=True)
 
@@ -235,8 +224,7 @@ def main(argv=None) -> int:
   if "runs" not in args.skip:
     for layout in layouts:
       for runs in cfg["runs"] if args.runs is None else args.runs:
-        record(measure_focops(dataclasses.replace(layout, env=env), cfg["paper_runs_iterations"], num_runs=runs,
-                              lock_path=args.lock))
+        record(measure_focops(layout, cfg["paper_runs_iterations"], num_runs=runs, lock_path=args.lock))
   return 0
 
 

@@ -59,17 +59,16 @@ def load_sweep(folder: str) -> tuple[Any, int, dict[str, Any]]:
 
 
 def select_runs(folder: str, point: dict[str, float]) -> list[int]:
-  """The runs of a finished sweep at grid point `point` (e.g. {"lam": 1.5}: that λ, every seed), by summary.csv."""
-  import csv
+  """The runs of a finished sweep at grid point `point` (e.g. {"lam": 1.5}: that λ, every seed)."""
+  from experiments.sweep_results import read_sweep
 
-  with open(os.path.join(folder, "summary.csv"), newline="") as f:
-    rows = list(csv.DictReader(f))
-  missing = sorted(set(point) - set(rows[0]))
+  sweep = read_sweep(folder)
+  missing = sorted(set(point) - set(sweep.points[0]))
   if missing:
-    raise ValueError(f"{folder}: its runs have no {', '.join(missing)} (summary.csv columns: {', '.join(rows[0])})")
-  runs = [int(r["run"]) for r in rows if all(np.isclose(float(r[k]), v) for k, v in point.items())]
+    raise ValueError(f"{folder}: its runs have no {', '.join(missing)} (their grid: {', '.join(sweep.points[0])})")
+  runs = [int(i) for i in sweep.select(**point)]
   if not runs:
-    values = {k: sorted({float(r[k]) for r in rows}) for k in point}
+    values = {k: sorted({p[k] for p in sweep.points}) for k in point}
     raise ValueError(f"{folder}: no run at {point}; its values: {values}")
   return runs
 
@@ -101,9 +100,10 @@ def play_sweep(folder: str, seeds: Sequence[int], episodes: int, log=print,
   env, task = trainer.env, trainer.env.env
   runner = evaluate.make_episode_runner(env, trainer.networks, config.obs_clip)
   gym_env = gym_backend.make_gym_env(config.env, task, "shipped")
+  indices = list(range(num_runs)) if runs is None else list(runs)
   played = []
   try:
-    for run in range(num_runs) if runs is None else runs:
+    for run in indices:
       t0 = time.perf_counter()
       arrays = load_run_policy(folder, run)
       mjx = evaluate.evaluate(runner, arrays, seeds, episodes)
@@ -116,7 +116,7 @@ def play_sweep(folder: str, seeds: Sequence[int], episodes: int, log=print,
     gym_env.close()
   return {"config": config, "threshold": float(trainer.hparams().cost_threshold),
           "discounted": bool(env.threshold_is_discounted), "runs": played, "wall_s": meta.get("wall_s"),
-          "device": meta.get("device"), "run_indices": list(range(num_runs)) if runs is None else list(runs)}
+          "device": meta.get("device"), "run_indices": indices}
 
 
 def _pooled(runs: list[dict[str, Any]], backend: str, mode: str) -> dict[str, np.ndarray]:

@@ -34,6 +34,7 @@ import numpy as np
 
 from envs_mjx.physics import PHYSICS
 from focops_jax import names, sweep_files
+from focops_jax.grid import parse_layout
 from focops_jax.stats import format_interval
 
 # Each protocol names its estimator: the default changed once (to discounted_steps) and may again.
@@ -53,17 +54,6 @@ def spec_tag(protocol: str, physics: str, base: str | None = None) -> str:
 
 
 PAPER_LAYOUT = (32, 64)  # num_envs x unroll_length of the paper preset (batch 2,048)
-
-
-def parse_layout(text: str) -> tuple[int, int]:
-  """ "256x8" -> (256, 8)."""
-  try:
-    num_envs, unroll = (int(part) for part in text.lower().split("x"))
-  except ValueError:
-    raise ValueError(f"expected NUM_ENVSxUNROLL (e.g. 256x8), got {text!r}") from None
-  if num_envs < 1 or unroll < 1:
-    raise ValueError(f"expected positive sizes, got {text!r}")
-  return num_envs, unroll
 
 
 def runs_of(protocols: Sequence[str],

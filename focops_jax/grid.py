@@ -42,6 +42,17 @@ def parse_number_list(flag: str, text: str, *, positive: bool = False, nonnegati
   return tuple(values)
 
 
+def parse_layout(text: str) -> tuple[int, int]:
+  """ "256x8" -> (256 envs, 8 unroll steps): a rollout layout, num_envs x unroll_length."""
+  try:
+    num_envs, unroll = (int(part) for part in text.lower().split("x"))
+  except ValueError:
+    raise ValueError(f"expected NUM_ENVSxUNROLL (e.g. 256x8), got {text!r}") from None
+  if num_envs < 1 or unroll < 1:
+    raise ValueError(f"expected positive sizes, got {text!r}")
+  return num_envs, unroll
+
+
 def parse_seeds(flag: str, text: str) -> tuple[int, ...]:
   """'10' -> seeds 0..9; '3,7,11' -> those seeds."""
   text = str(text).strip()

@@ -77,8 +77,14 @@ def test_the_committed_evidence_gives_the_documented_verdicts(device, name, verd
   assert result["pass"] is verdict is doc["pass"]
 
 
-def test_a_grid_point_selects_its_runs_from_the_summary_and_bad_points_are_named(tmp_path):
-  (tmp_path / "summary.csv").write_text("run,lam,seed,return_last100\n0,0.1,0,5\n1,0.1,1,6\n2,1.5,0,7\n3,1.5,1,8\n")
+def test_a_grid_point_selects_its_runs_from_the_sweep_and_bad_points_are_named(tmp_path):
+  from focops_jax import probe_envs  # noqa: F401  (registers probe-speed, the sweep's task)
+
+  # a finished 2 lambda x 2 seed sweep as read_sweep reads it: its manifest and one iteration of results
+  (tmp_path / "sweep.json").write_text(json.dumps({"config": {"env": "probe-speed"}, "axes": {"lam": [0.1, 1.5]}}))
+  (tmp_path / "results.csv").write_text("run,env,algo,lam,seed,cost_threshold,iteration,episodes_finished\n" + "".join(
+      f"{run},probe-speed,focops,{lam},{seed},1.0,1,1\n" for run, (lam, seed) in enumerate(
+          [(0.1, 0), (0.1, 1), (1.5, 0), (1.5, 1)])))
   assert fidelity.select_runs(str(tmp_path), fidelity.parse_point("lam=1.5")) == [2, 3]
   assert fidelity.select_runs(str(tmp_path), fidelity.parse_point("lam=0.1,seed=1")) == [1]
   with pytest.raises(ValueError, match=r"no run at .*0.1, 1.5"):

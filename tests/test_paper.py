@@ -13,9 +13,12 @@ from focops_jax import names, presets, provenance, stats
 from focops_jax.config import paper_config
 from focops_jax.thresholds import calibrated_thresholds
 
-TINY = ["--envs", "probe-speed", "--seeds", "2", "--samples", "896", "--progress-every", "7",
-        "--checkpoint-every", "7", "--config", "num_envs=4", "unroll_length=16", "minibatch_size=16",
-        "num_epochs=2", "critic_iterations=2"]
+# A tiny study on the probe task: as a Scale (for studies.run_specs) and as `paper` flags, from one set of values
+TINY_SCALE = studies.Scale(seeds=2, samples=896, progress_every=7, checkpoint_every=7, config_overrides=(
+    ("num_envs", 4), ("unroll_length", 16), ("minibatch_size", 16), ("num_epochs", 2), ("critic_iterations", 2)))
+TINY = ["--envs", "probe-speed", "--seeds", str(TINY_SCALE.seeds), "--samples", str(TINY_SCALE.samples),
+        "--progress-every", str(TINY_SCALE.progress_every), "--checkpoint-every", str(TINY_SCALE.checkpoint_every),
+        "--config", *(f"{name}={value}" for name, value in TINY_SCALE.config_overrides)]
 RESULTS = os.path.join(os.path.dirname(__file__), "..", "results", "cpu-2core")  # the committed CPU studies
 GPU_RESULTS = os.path.join(os.path.dirname(__file__), "..", "results", "nvidia-h200")  # those run on one GPU
 
@@ -67,10 +70,6 @@ def test_figure1_and_table4_from_the_same_sweeps(root, capsys):
       mean, low, high = row["reward"]
       assert low <= mean <= high
   assert "FOCOPS (paper)" in open(os.path.join(root, "table4.md")).read()
-
-
-TINY_SCALE = studies.Scale(seeds=2, samples=896, progress_every=7, checkpoint_every=7, config_overrides=(
-    ("num_envs", 4), ("unroll_length", 16), ("minibatch_size", 16), ("num_epochs", 2), ("critic_iterations", 2)))
 
 
 def test_table4_and_figure1_of_a_root_where_only_focops_ran(root, tmp_path):
