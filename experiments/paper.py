@@ -5,8 +5,9 @@
     focops paper figure3      # FOCOPS at the three App. E thresholds
     focops paper table4       # App. H: best constraint-satisfying seed, 10 unseen seeds
     focops paper table5 ... table8   # App. I: lambda / nu_max sensitivity, normalised by PPO
-    (--envs, --seeds, --samples scale a study down; --out is the study root, default results/paper;
-    --config FILE a TOML config file as for `focops sweep`, --set NAME=VALUE a TrainConfig field)
+    (--envs, --seeds, --samples scale a study down; --algos runs only some algorithms' sweeps; --out is the
+    study root, default results/paper; --config FILE a TOML config file as for `focops sweep`, --set
+    NAME=VALUE a TrainConfig field)
 
 `python -m experiments.paper STUDY ...` is the same command (`focops paper` reaches this module through the
 "focops.commands" entry point of pyproject.toml). This module is the command line only: the sweeps and
@@ -32,6 +33,7 @@ from experiments.studies import (CIRCLE_TASKS, SENSITIVITY, SPEED_TASKS, STUDIES
                                  figure3_specs, run_specs, sensitivity_specs, study_config, thresholds_specs)
 from experiments.tables import build_sensitivity, build_table4, build_thresholds
 from focops_jax import compile_cache, interrupt, presets
+from focops_jax.algos import canonical_name
 
 DEFAULT_SAMPLES = 1_000_000
 PROG = "python -m experiments.paper"
@@ -65,6 +67,9 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
   parser.add_argument("--physics", choices=PHYSICS, default=None,
                       help="the tasks' physics profile (docs/envs.md; default gym, or the --config file's); "
                            "give a fast study its own --out root")
+  parser.add_argument("--algos", nargs="+", default=None, metavar="ALGO",
+                      help="run only these algorithms' sweeps of the study (e.g. to split it over processes or "
+                           "calls); the figure or table is built from whatever sweeps the root has")
   parser.add_argument("--keep-other-tasks", action="store_true",
                       help="table4: keep the rows table4.json has for tasks not in --envs (checked against their "
                            "sweeps) and evaluate only --envs")
@@ -101,6 +106,8 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
              "figure3": lambda: figure3_specs(envs, args.out), "table4": lambda: figure1_specs(envs)}
     specs.update({t: (lambda t=t: sensitivity_specs(t, envs, args.values)) for t in SENSITIVITY})
     needed = specs[args.study]()
+    if args.algos is not None:
+      needed = _only_algos(needed, args.algos, args.study)
     if not args.build_only and args.config is not None:
       for spec in needed:  # the file's values checked as TrainConfig checks them, before anything compiles
         study_config(spec, scale)
@@ -148,6 +155,17 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
     build_sensitivity(args.out, args.study, envs, args.values)
   print(f"{args.study}: written under {args.out}", flush=True)
   return 0
+
+
+def _only_algos(needed, algos: Sequence[str], study: str):
+  """The study's sweeps of `algos` (aliases such as ppo-lag accepted); an algorithm the study has none of is
+  refused, so a typo does not silently run nothing."""
+  wanted = [canonical_name(algo) for algo in algos]
+  present = sorted({spec.algo for spec in needed})
+  missing = [algo for algo, name in zip(algos, wanted) if name not in present]
+  if missing:
+    raise ValueError(f"--algos: {', '.join(missing)} not in {study}'s sweeps (it has: {', '.join(present)})")
+  return [spec for spec in needed if spec.algo in wanted]
 
 
 def _name(prog: str) -> str:

@@ -94,3 +94,13 @@ def test_a_bad_config_file_or_override_stops_before_any_sweep(ran, tmp_path, cap
   assert "not TrainConfig fields: num_env" in capsys.readouterr().err
   assert paper.main(["thresholds", "--out", str(tmp_path), "--config", str(bad_value)] + SMALL) == 2
   assert "num_envs" in capsys.readouterr().err and not ran
+
+
+def test_algos_runs_only_those_algorithms_sweeps_and_refuses_one_the_study_lacks(ran, tmp_path, capsys,
+                                                                                monkeypatch):
+  monkeypatch.setattr(paper, "build_figure1", lambda *a, **kw: None)
+  assert paper.main(["figure1", "--out", str(tmp_path), "--algos", "focops", "ppo-lag"] + SMALL) == 0
+  assert sorted(spec.algo for spec in ran["specs"]) == ["focops", "ppo_lagrangian"]
+  ran.clear()
+  assert paper.main(["table5", "--out", str(tmp_path), "--algos", "cpo"] + SMALL) == 2
+  assert "--algos: cpo not in table5's sweeps (it has: focops, ppo)" in capsys.readouterr().err and not ran
