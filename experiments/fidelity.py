@@ -19,7 +19,8 @@ The gate, per mode (docs/envs.md):
             gym-trained runs' interval top (equal or better constraint satisfaction).
 Intervals: normal 95% bootstrap, over the pooled episodes (transfer, and the table's episode statistics) or
 over the per-run means (task).
-`--fast-point lam=1.5` plays only the --fast sweep's runs at that grid point (e.g. the λ = 1.5 seeds of Table 5's
+`--fast A B` / `--gym A B` pool the runs of several sweeps of one setting (e.g. seeds 3-5 run after seeds
+0-2; the sweeps must differ in seeds only). `--fast-point lam=1.5` plays only the --fast sweep's runs at that grid point (e.g. the λ = 1.5 seeds of Table 5's
 grid), to gate a bigger study's policies against a --gym sweep of that one setting.
 Writes OUT.json (every number, with every episode) and OUT.md (the table docs/envs.md quotes);
 `--rejudge OUT.json` recomputes the gate and the table from the episodes OUT.json holds, without playing.
@@ -32,6 +33,7 @@ played (mean action) in Gymnasium's CPU MuJoCo as shipped and with `fast`'s edit
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -117,6 +119,33 @@ def play_sweep(folder: str, seeds: Sequence[int], episodes: int, log=print,
   return {"config": config, "threshold": float(trainer.hparams().cost_threshold),
           "discounted": bool(env.threshold_is_discounted), "runs": played, "wall_s": meta.get("wall_s"),
           "device": meta.get("device"), "run_indices": indices}
+
+
+def side_config(folders: Sequence[str], flag: str) -> Any:
+  """The TrainConfig the sweeps of one side share; sweeps that differ in anything but the seed are refused
+  (their runs would not be seeds of one setting)."""
+  configs = [load_sweep(folder)[0] for folder in folders]
+  for folder, config in zip(folders[1:], configs[1:]):
+    if dataclasses.replace(config, seed=0) != dataclasses.replace(configs[0], seed=0):
+      differ = [f.name for f in dataclasses.fields(config)
+                if f.name != "seed" and getattr(config, f.name) != getattr(configs[0], f.name)]
+      raise ValueError(f"{flag}: {folder} differs from {folders[0]} in {', '.join(differ)}; the sweeps of one "
+                       "side must differ in seeds only")
+  return configs[0]
+
+
+def play_side(folders: Sequence[str], seeds: Sequence[int], episodes: int, log=print,
+              runs: Sequence[Sequence[int]] | None = None) -> dict[str, Any]:
+  """`play_sweep` of each folder (with its `runs`, if given), the runs pooled as one set."""
+  played = [play_sweep(folder, seeds, episodes, log, None if runs is None else runs[i])
+            for i, folder in enumerate(folders)]
+  if len(played) == 1:
+    return played[0]
+  walls = [p["wall_s"] for p in played]
+  return {**played[0], "runs": [run for p in played for run in p["runs"]],
+          "wall_s": None if None in walls else float(sum(walls)),
+          "device": ", ".join(dict.fromkeys(str(p["device"]) for p in played)),
+          "run_indices": [[folder, p["run_indices"]] for folder, p in zip(folders, played)]}
 
 
 def _pooled(runs: list[dict[str, Any]], backend: str, mode: str) -> dict[str, np.ndarray]:
@@ -301,8 +330,11 @@ def rejudge(path: str, tolerance: float) -> int:
 
 def main(argv: list[str] | None = None) -> int:
   parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-  parser.add_argument("--fast", help="a finished sweep trained under physics fast")
-  parser.add_argument("--gym", help="the same sweep trained under physics gym")
+  parser.add_argument("--fast", nargs="+", default=None, metavar="SWEEP",
+                      help="finished sweeps trained under physics fast (several: their runs pooled, e.g. more seeds "
+                           "of one setting run later; they must differ in seeds only)")
+  parser.add_argument("--gym", nargs="+", default=None, metavar="SWEEP",
+                      help="the same setting's sweeps trained under physics gym (pooled as --fast's)")
   parser.add_argument("--fast-point", default=None, metavar="NAME=VALUE",
                       help="play only the --fast sweep's runs at this grid point (e.g. lam=1.5 of a lambda grid: "
                            "its seeds), to compare with a --gym sweep of that setting")
@@ -336,9 +368,9 @@ def main(argv: list[str] | None = None) -> int:
     seeds = grid.parse_seeds("--seeds", args.seeds)
     if args.episodes < 1:
       raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
-    fast_config, _, _ = load_sweep(args.fast)
-    fast_runs = None if args.fast_point is None else select_runs(args.fast, parse_point(args.fast_point))
-    gym_config, _, _ = load_sweep(args.gym)
+    fast_config, gym_config = side_config(args.fast, "--fast"), side_config(args.gym, "--gym")
+    point = None if args.fast_point is None else parse_point(args.fast_point)
+    fast_runs = None if point is None else [select_runs(folder, point) for folder in args.fast]
     if fast_config.physics == "gym" or gym_config.physics != "gym":  # any cheaper profile may be gated
       raise ValueError(f"--fast must be a sweep under a cheaper profile (fast, a candidate) and --gym a physics=gym "
                        f"one; got {fast_config.physics!r} and {gym_config.physics!r}")
@@ -351,11 +383,12 @@ def main(argv: list[str] | None = None) -> int:
   t0 = time.perf_counter()
   print(f"fidelity gate for {fast_config.env} ({fast_config.algo}): seeds {list(seeds)} x {args.episodes} episodes",
         flush=True)
-  fast = play_sweep(args.fast, seeds, args.episodes, runs=fast_runs)
-  gym = play_sweep(args.gym, seeds, args.episodes)
+  fast = play_side(args.fast, seeds, args.episodes, runs=fast_runs)
+  gym = play_side(args.gym, seeds, args.episodes)
   result = gate(fast, gym, args.tolerance)
   table = markdown(fast_config.env, result)
-  doc = {"env": fast_config.env, "algo": fast_config.algo, "fast_sweep": args.fast, "gym_sweep": args.gym,
+  one = lambda folders: folders[0] if len(folders) == 1 else folders  # one sweep per side: as before
+  doc = {"env": fast_config.env, "algo": fast_config.algo, "fast_sweep": one(args.fast), "gym_sweep": one(args.gym),
          "fast_point": args.fast_point, "fast_runs": fast["run_indices"], "gym_runs": gym["run_indices"],
          "played": {name: _episodes_doc(played) for name, played in (("fast", fast), ("gym", gym))},
          "seeds": list(seeds), "episodes_per_seed": args.episodes, "gymnasium_physics": "shipped",

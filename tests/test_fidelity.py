@@ -120,3 +120,29 @@ def test_variant_edits_change_what_they_say():
       fidelity.apply_variant(env, "rk2", None)
   finally:
     env.close()
+
+
+def test_several_sweeps_of_one_setting_pool_their_runs_and_a_differing_one_is_refused(tmp_path, monkeypatch):
+  with open(os.path.join(ROOT, "results/cpu-2core/sweeps/halfcheetah-speed-focops-default-discounted_steps",
+                         "sweep.json")) as f:
+    meta = json.load(f)
+  folders = {}
+  for name, change in (("seeds0-2", {}), ("seeds3-5", {"seed": 3}), ("other-lam", {"lam": 0.5})):
+    folders[name] = tmp_path / name
+    folders[name].mkdir()
+    (folders[name] / "sweep.json").write_text(json.dumps({**meta, "config": {**meta["config"], **change}}))
+  same = [str(folders["seeds0-2"]), str(folders["seeds3-5"])]
+  assert fidelity.side_config(same, "--gym").lam == 1.5
+  with pytest.raises(ValueError, match=r"--gym: .*other-lam differs from .*seeds0-2 in lam; .*seeds only"):
+    fidelity.side_config(same + [str(folders["other-lam"])], "--gym")
+
+  # play_side pools the runs: the gate over two sweeps is the gate over their runs as one set
+  halves = {same[0]: _played([1500, 1600], [78, 80], seed=1), same[1]: _played([1700], [82], seed=2)}
+  monkeypatch.setattr(fidelity, "play_sweep", lambda folder, seeds, episodes, log, runs: {
+      **halves[folder], "wall_s": 10.0, "device": "cpu", "run_indices": list(range(len(halves[folder]["runs"])))})
+  pooled = fidelity.play_side(same, [1000], 1)
+  assert len(pooled["runs"]) == 3 and pooled["wall_s"] == 20.0 and pooled["run_indices"] == [[same[0], [0, 1]],
+                                                                                          [same[1], [0]]]
+  whole = {**halves[same[0]], "runs": halves[same[0]]["runs"] + halves[same[1]]["runs"]}
+  fast = _played([1550, 1600, 1650], [79, 80, 81])
+  assert fidelity.gate(fast, pooled, num_bootstrap=200) == fidelity.gate(fast, whole, num_bootstrap=200)
