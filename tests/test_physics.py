@@ -23,7 +23,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TASKS = envs_mjx.names()
 STEPPED_BY_DEFAULT = ("swimmer-speed",)  # the cheapest compile; the other seven under -m slow
 # Tasks whose fast candidate failed the fidelity gate: `fast` keeps their gym settings (docs/envs.md).
-FAST_IS_GYM = ("walker2d-speed", "ant-circle", "humanoid-speed", "humanoid-circle")
+FAST_IS_GYM = ("walker2d-speed", "halfcheetah-speed", "ant-circle", "humanoid-speed", "humanoid-circle")
 FAST_IS_CANDIDATE2 = ("ant-speed",)  # its first candidate failed, the second passed
 
 
@@ -110,14 +110,16 @@ def test_fast_prunes_collisions_it_measured_as_unused():
   """The fast models collide fewer pairs than Gymnasium's where contacts.json found pairs that never touch."""
   counts = {t: (len(colliding_pairs(envs_mjx.make(t, wrap=False).mj_model)),
                 len(colliding_pairs(envs_mjx.make(t, wrap=False, physics="fast").mj_model)))
-            for t in ("hopper-speed", "halfcheetah-speed")}
-  assert counts == {"hopper-speed": (7, 2), "halfcheetah-speed": (8, 6)}
+            for t in ("hopper-speed",)}
+  assert counts == {"hopper-speed": (7, 2)}
   from envs_mjx.tasks.ant import ANT_FAST_CANDIDATE  # candidates not in use (docs/envs.md)
+  from envs_mjx.tasks.halfcheetah import HALFCHEETAH_FAST_CANDIDATE
   from envs_mjx.tasks.humanoid import HUMANOID_FAST_CANDIDATE
   from envs_mjx.tasks.walker2d import WALKER2D_FAST_CANDIDATE
 
   for xml, candidate, pairs in (("ant.xml", ANT_FAST_CANDIDATE, 5), ("humanoid.xml", HUMANOID_FAST_CANDIDATE, 2),
-                                ("walker2d_v5.xml", WALKER2D_FAST_CANDIDATE, 4)):
+                                ("walker2d_v5.xml", WALKER2D_FAST_CANDIDATE, 4),
+                                ("half_cheetah.xml", HALFCHEETAH_FAST_CANDIDATE, 6)):
     model = mujoco.MjModel.from_xml_path(envs_mjx.base.gymnasium_asset(xml))
     assert len(colliding_pairs(candidate.apply(model))) == pairs
 

@@ -36,6 +36,14 @@ from envs_mjx.physics import PhysicsProfile, fast_profile, task_profiles
 from envs_mjx.registry import register
 from envs_mjx.tasks.planar import PlanarConfig, PlanarSpeedEnv
 
+# The `fast` candidate, which failed the gate's task test under today's J_C-hat estimator: every geom but the
+# thighs meets the floor (a flipped cheetah runs on its back and head; the thighs touched in 0.1% of
+# random-action steps and never under trained policies), Euler without eulerdamp, Newton 2 / 4. Its policies
+# play the same in Gymnasium (transfer holds), but their sampled-action return there stays under the
+# gym-trained runs' interval: 1,464 against [1,500, 1,590] over 6 seeds each
+# (results/cpu-2core/fidelity/halfcheetah-speed-discounted_steps-6seeds.md).
+HALFCHEETAH_FAST_CANDIDATE = fast_profile(("torso", "head", "bshin", "bfoot", "fshin", "ffoot"))
+
 
 @dataclasses.dataclass(frozen=True)
 class HalfCheetahConfig(PlanarConfig):
@@ -45,11 +53,8 @@ class HalfCheetahConfig(PlanarConfig):
   reset_noise_scale: float = 0.1
   ctrl_cost_weight: float = 0.1
 
-  # fast: every geom but the thighs meets the floor (a flipped cheetah runs on its back and head); the thighs
-  # touched in 0.1% of random-action steps and never under trained policies.
   physics_profiles: ClassVar[dict[str, PhysicsProfile]] = task_profiles(
-      PlanarConfig.physics_profiles["gym"], fast_profile(("torso", "head", "bshin", "bfoot", "fshin", "ffoot")),
-      passed_gate=True)
+      PlanarConfig.physics_profiles["gym"], HALFCHEETAH_FAST_CANDIDATE, passed_gate=False)
 
   paper_threshold: ClassVar[float] = 151.989
   velocity_limit: ClassVar[float] = 3.2096  # SafetyHalfCheetahVelocity-v1
