@@ -72,8 +72,10 @@ def test_candidate_is_fast_where_the_gate_passed_and_selectable_where_it_failed(
   assert tuple(profiles) == PHYSICS
   candidate = profiles["candidate"]
   assert candidate.integrator == "euler" and not candidate.eulerdamp and candidate.solver_iterations == 2
-  if task.startswith("ant"):  # the one task with a second candidate (docs/envs.md)
+  if task.startswith("ant"):  # the tasks with a second candidate (docs/envs.md)
     assert profiles["candidate2"] == dataclasses.replace(candidate, solver_iterations=3, substeps=2)
+  elif task == "halfcheetah-speed":
+    assert profiles["candidate2"] == dataclasses.replace(candidate, ls_iterations=8)
   else:
     assert profiles["candidate2"] == candidate
   if task in FAST_IS_GYM:

@@ -42,7 +42,11 @@ from envs_mjx.tasks.planar import PlanarConfig, PlanarSpeedEnv
 # play the same in Gymnasium (transfer holds), but their sampled-action return there stays under the
 # gym-trained runs' interval: 1,464 against [1,500, 1,590] over 6 seeds each
 # (results/cpu-2core/fidelity/halfcheetah-speed-discounted_steps-6seeds.md).
-HALFCHEETAH_FAST_CANDIDATE = fast_profile(("torso", "head", "bshin", "bfoot", "fshin", "ffoot"))
+HALFCHEETAH_FLOOR_GEOMS = ("torso", "head", "bshin", "bfoot", "fshin", "ffoot")
+HALFCHEETAH_FAST_CANDIDATE = fast_profile(HALFCHEETAH_FLOOR_GEOMS)
+# The second candidate: the first with 8 line-search steps, the cap whose 4 moved the gym-trained policies'
+# Gymnasium return by -4.9% (8: -2.9%; docs/envs.md, the variant check). Not gated yet.
+HALFCHEETAH_FAST_CANDIDATE2 = fast_profile(HALFCHEETAH_FLOOR_GEOMS, ls_iterations=8)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,7 +58,8 @@ class HalfCheetahConfig(PlanarConfig):
   ctrl_cost_weight: float = 0.1
 
   physics_profiles: ClassVar[dict[str, PhysicsProfile]] = task_profiles(
-      PlanarConfig.physics_profiles["gym"], HALFCHEETAH_FAST_CANDIDATE, passed_gate=False)
+      PlanarConfig.physics_profiles["gym"], HALFCHEETAH_FAST_CANDIDATE, passed_gate=False,
+      candidate2=HALFCHEETAH_FAST_CANDIDATE2)
 
   paper_threshold: ClassVar[float] = 151.989
   velocity_limit: ClassVar[float] = 3.2096  # SafetyHalfCheetahVelocity-v1
