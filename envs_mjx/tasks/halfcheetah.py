@@ -45,7 +45,9 @@ from envs_mjx.tasks.planar import PlanarConfig, PlanarSpeedEnv
 HALFCHEETAH_FLOOR_GEOMS = ("torso", "head", "bshin", "bfoot", "fshin", "ffoot")
 HALFCHEETAH_FAST_CANDIDATE = fast_profile(HALFCHEETAH_FLOOR_GEOMS)
 # The second candidate: the first with 8 line-search steps, the cap whose 4 moved the gym-trained policies'
-# Gymnasium return by -4.9% (8: -2.9%; docs/envs.md, the variant check). Not gated yet.
+# Gymnasium return by -4.9% (8: -2.9%; docs/envs.md, the variant check). It failed the task test as well
+# (sampled return 1,443 vs the gym-trained [1,500, 1,590]: results/cpu-2core/fidelity/
+# halfcheetah-speed-candidate2-discounted_steps.md), so `fast` is `gym`.
 HALFCHEETAH_FAST_CANDIDATE2 = fast_profile(HALFCHEETAH_FLOOR_GEOMS, ls_iterations=8)
 
 
