@@ -20,8 +20,9 @@ The gate, per mode (docs/envs.md):
 Intervals: normal 95% bootstrap, over the pooled episodes (transfer, and the table's episode statistics) or
 over the per-run means (task).
 `--fast A B` / `--gym A B` pool the runs of several sweeps of one setting (e.g. seeds 3-5 run after seeds
-0-2; the sweeps must differ in seeds only). `--fast-point lam=1.5` plays only the --fast sweep's runs at that grid point (e.g. the λ = 1.5 seeds of Table 5's
-grid), to gate a bigger study's policies against a --gym sweep of that one setting.
+0-2; the sweeps must differ in seeds only). `--fast-point lam=1.5` plays only the --fast sweeps' runs at that
+grid point (e.g. the λ = 1.5 seeds of Table 5's grid), to gate a bigger study's policies against a --gym sweep
+of that one setting.
 Writes OUT.json (every number, with every episode) and OUT.md (the table docs/envs.md quotes);
 `--rejudge OUT.json` recomputes the gate and the table from the episodes OUT.json holds, without playing.
 
@@ -137,8 +138,8 @@ def side_config(folders: Sequence[str], flag: str) -> Any:
 def play_side(folders: Sequence[str], seeds: Sequence[int], episodes: int, log=print,
               runs: Sequence[Sequence[int]] | None = None) -> dict[str, Any]:
   """`play_sweep` of each folder (with its `runs`, if given), the runs pooled as one set."""
-  played = [play_sweep(folder, seeds, episodes, log, None if runs is None else runs[i])
-            for i, folder in enumerate(folders)]
+  played = [play_sweep(folder, seeds, episodes, log, folder_runs)
+            for folder, folder_runs in zip(folders, runs or [None] * len(folders))]
   if len(played) == 1:
     return played[0]
   walls = [p["wall_s"] for p in played]

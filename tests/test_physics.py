@@ -110,10 +110,9 @@ def test_fast_profile_edits_the_model_as_docs_envs_md_says(task):
 
 def test_fast_prunes_collisions_it_measured_as_unused():
   """The fast models collide fewer pairs than Gymnasium's where contacts.json found pairs that never touch."""
-  counts = {t: (len(colliding_pairs(envs_mjx.make(t, wrap=False).mj_model)),
-                len(colliding_pairs(envs_mjx.make(t, wrap=False, physics="fast").mj_model)))
-            for t in ("hopper-speed",)}
-  assert counts == {"hopper-speed": (7, 2)}
+  hopper = (len(colliding_pairs(envs_mjx.make("hopper-speed", wrap=False).mj_model)),
+            len(colliding_pairs(envs_mjx.make("hopper-speed", wrap=False, physics="fast").mj_model)))
+  assert hopper == (7, 2)  # the one planar robot whose fast is its candidate and prunes pairs
   from envs_mjx.tasks.ant import ANT_FAST_CANDIDATE  # candidates not in use (docs/envs.md)
   from envs_mjx.tasks.halfcheetah import HALFCHEETAH_FAST_CANDIDATE
   from envs_mjx.tasks.humanoid import HUMANOID_FAST_CANDIDATE
