@@ -14,6 +14,7 @@ from focops_jax.stats import bootstrap_mean_ci
 RESULTS = os.path.join(os.path.dirname(__file__), "..", "results", "cpu-2core")
 GPU_RESULTS = os.path.join(os.path.dirname(__file__), "..", "results", "nvidia-h200")
 GPU_FAST_RESULTS = os.path.join(os.path.dirname(GPU_RESULTS), "nvidia-h200-fast")  # Table 5 under fast physics
+H100_FAST_RESULTS = os.path.join(os.path.dirname(GPU_RESULTS), "nvidia-h100-fast")  # Tables 6-8 under fast physics
 
 
 def _sweep(root, name, algo, returns, costs, *, threshold=10.0, stagger=True, axis=None, status="ok", wall=None):
@@ -86,8 +87,8 @@ def test_unfinished_sweeps_and_empty_roots_are_refused(tmp_path, capsys):
   assert not (tmp_path / "overview.md").exists()
 
 
-@pytest.mark.parametrize("results", [RESULTS, GPU_RESULTS, GPU_FAST_RESULTS],
-                         ids=["cpu-2core", "nvidia-h200", "nvidia-h200-fast"])
+@pytest.mark.parametrize("results", [RESULTS, GPU_RESULTS, GPU_FAST_RESULTS, H100_FAST_RESULTS],
+                         ids=["cpu-2core", "nvidia-h200", "nvidia-h200-fast", "nvidia-h100-fast"])
 def test_the_committed_overview_is_what_the_committed_sweeps_give(results):
   rows = overview.table_rows(overview.collect(results))
   with open(os.path.join(results, "overview.csv"), newline="") as f:

@@ -231,8 +231,9 @@ def test_table4_refuses_to_keep_a_row_its_sweep_no_longer_gives(tmp_path):
 
 
 @pytest.mark.parametrize("table", ["table5", "table6", "table7", "table8"])
-@pytest.mark.parametrize("results", [RESULTS, os.path.join(os.path.dirname(RESULTS), "nvidia-h200-fast")],
-                         ids=["cpu-2core", "nvidia-h200-fast"])
+@pytest.mark.parametrize("results", [RESULTS, *(os.path.join(os.path.dirname(RESULTS), root) for root in
+                                                   ("nvidia-h200-fast", "nvidia-h100-fast"))],
+                         ids=["cpu-2core", "nvidia-h200-fast", "nvidia-h100-fast"])
 def test_a_committed_sensitivity_table_is_what_its_committed_sweeps_give(table, results, tmp_path):
   """results/<root>/tableN.json rebuilt from the committed sweep folders (a copy, so nothing is rewritten)."""
   path = os.path.join(results, f"{table}.json")
