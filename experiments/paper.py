@@ -73,6 +73,9 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
   parser.add_argument("--keep-other-tasks", action="store_true",
                       help="table4: keep the rows table4.json has for tasks not in --envs (checked against their "
                            "sweeps) and evaluate only --envs")
+  parser.add_argument("--gymnasium", action="store_true",
+                      help="table4: also play each chosen policy's episodes in Gymnasium's CPU MuJoCo (the model "
+                           "as shipped, same starts): the sim-to-sim table of docs/evaluation.md")
   parser.add_argument("--distributed", choices=("off", "env", "auto"), default=None,
                       help="run the study's sweeps as one job of several processes (docs/multihost.md)")
   parser.add_argument("--coordinator", default=None, help="HOST:PORT of process 0 (implies --distributed env)")
@@ -81,6 +84,8 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
   args = parser.parse_args(argv)
   if args.keep_other_tasks and args.study != "table4":
     parser.error("--keep-other-tasks applies to table4 only")
+  if args.gymnasium and args.study != "table4":
+    parser.error("--gymnasium applies to table4 only")
   file_values: dict[str, Any] = {}
   if args.config is not None:
     try:
@@ -147,7 +152,7 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
     build_figure3(args.out, envs)
   elif args.study == "table4":
     try:
-      build_table4(args.out, envs, keep_other_tasks=args.keep_other_tasks)
+      build_table4(args.out, envs, keep_other_tasks=args.keep_other_tasks, gymnasium=args.gymnasium)
     except ValueError as error:
       print(f"{_name(prog)} table4: error: {error}", file=sys.stderr)
       return 2

@@ -47,7 +47,7 @@ def _paper_threshold(env: str) -> float | None:
 
 
 def build_table4(root: str, envs: Sequence[str], episodes: int = 10, seeds: Sequence[int] = UNSEEN_SEEDS,
-                 keep_other_tasks: bool = False) -> None:
+                 keep_other_tasks: bool = False, gymnasium: bool = False) -> None:
   """App. H: per algorithm the seed with the highest last-100-episode return among those within the bound
   at the end of training; its final policy for `episodes` episodes on each unseen seed (mean action, as a
   deployed policy acts); bootstrap mean and 95% interval over the unseen seeds of the per-seed averages.
@@ -55,11 +55,15 @@ def build_table4(root: str, envs: Sequence[str], episodes: int = 10, seeds: Sequ
   `keep_other_tasks`: the rows `<root>/table4.json` already has for tasks not in `envs` stay (each still
   checked against its sweep), so a task added later costs its own 40 evaluations, not the whole table's.
   Every row records the commit and device that played it (`built`). An algorithm with no finished sweep in
-  `root` (a --build-only table of the algorithms that ran there) gets a "not run" row, not an error."""
+  `root` (a --build-only table of the algorithms that ran there) gets a "not run" row, not an error.
+
+  Each chosen policy plays in MJX under its sweep's own config (physics profile included). `gymnasium`: it also
+  plays the same episodes (same starts, mean action) in Gymnasium's CPU MuJoCo with the model as shipped, the
+  sim-to-sim check of docs/evaluation.md; the rows get a `gymnasium` entry and table4.md a second table."""
   kept = _kept_table4_rows(root, envs) if keep_other_tasks else []
   provenance = _provenance(root)
   built = {k: provenance[k] for k in ("commit", "device")}
-  rows = kept + [dict(row, built=built) for row in _table4_rows(root, envs, episodes, seeds)]
+  rows = kept + [dict(row, built=built) for row in _table4_rows(root, envs, episodes, seeds, gymnasium)]
   if all(row.get("not_run") for row in rows):
     raise ValueError(f"no sweep of {', '.join(envs)} under {root}: nothing to build Table 4 from")
   outputs.write_json(os.path.join(root, "table4.json"), {"study": "Table 4 (App. H)", "rows": rows,
@@ -77,9 +81,11 @@ def build_table4(root: str, envs: Sequence[str], episodes: int = 10, seeds: Sequ
       bounds = [r["threshold"] for r in by_algo.values() if r.get("threshold") is not None]
       head = (f"{env} ({bounds[0]:.2f})" if bounds else env) if quantity == "reward" else ""
       lines.append(f"| {head} | {quantity} | " + " | ".join(ours + theirs) + " |")
-  metadata.write_atomic(os.path.join(root, "table4.md"), "\n".join(lines) + "\n\n(\"no feasible seed\" in a cell: the algorithm ended "
-              "above the bound on every seed" + ("; \"not run\": no finished sweep of it in this root" if
-                                                any(row.get("not_run") for row in rows) else "") + ")\n")
+  text = "\n".join(lines) + "\n\n(\"no feasible seed\" in a cell: the algorithm ended above the bound on every seed" + (
+      "; \"not run\": no finished sweep of it in this root" if any(row.get("not_run") for row in rows) else "") + ")\n"
+  if any("gymnasium" in row for row in rows):
+    text += "\n" + _table4_gymnasium_markdown(rows, seeds, episodes)
+  metadata.write_atomic(os.path.join(root, "table4.md"), text)
 
 
 def _table4_choice(runs: SweepRuns) -> tuple[int, int | None]:
@@ -89,12 +95,11 @@ def _table4_choice(runs: SweepRuns) -> tuple[int, int | None]:
   return int(feasible.size), (int(feasible[np.argmax(final_return[feasible])]) if feasible.size else None)
 
 
-def _table4_rows(root: str, envs: Sequence[str], episodes: int, seeds: Sequence[int]) -> list[dict[str, Any]]:
-  from focops_jax.sweep import load_run_policy
+def _table4_rows(root: str, envs: Sequence[str], episodes: int, seeds: Sequence[int],
+                 gymnasium: bool = False) -> list[dict[str, Any]]:
+  from focops_jax.saved_policy import load_run_policy, sweep_config
   from focops_jax import evaluate
-  from focops_jax.config import paper_config
-  from focops_jax.networks import Networks
-  from focops_jax import envs as env_registry
+  from focops_jax.train import make_train
 
   rows = []
   for spec in figure1_specs(envs):
@@ -102,23 +107,76 @@ def _table4_rows(root: str, envs: Sequence[str], episodes: int, seeds: Sequence[
       # --build-only over a root where only some algorithms ran (e.g. FOCOPS alone on a GPU): the table says so
       rows.append({"env": spec.env, "algo": spec.algo, "threshold": None, "feasible_seeds": 0, "not_run": True})
       continue
-    runs = read_sweep(spec.folder(root))
+    folder = spec.folder(root)
+    runs = read_sweep(folder)
     feasible, best = _table4_choice(runs)
     row = {"env": spec.env, "algo": spec.algo, "threshold": runs.threshold, "feasible_seeds": feasible}
     if best is not None:
-      config = paper_config(spec.env, algo=spec.algo)
-      env = env_registry.make_env(spec.env)
-      networks = Networks(obs_size=int(env.observation_size), action_size=int(env.action_size),
-                          hidden_sizes=tuple(config.hidden_sizes), init_scheme=config.network_init)
-      runner = evaluate.make_episode_runner(env, networks, config.obs_clip)
-      result = evaluate.evaluate(runner, load_run_policy(spec.folder(root), best), seeds, episodes)
+      # The sweep's own config: the physics profile, network and observation clip its policies trained with.
+      config = sweep_config(folder)
+      trainer = make_train(config)
+      runner = evaluate.make_episode_runner(trainer.env, trainer.networks, config.obs_clip)
+      arrays = load_run_policy(folder, best)
+      result = evaluate.evaluate(runner, arrays, seeds, episodes)
       played = result.episodes["deterministic"]
-      per_seed = lambda values: np.asarray(values, np.float64).reshape(len(seeds), episodes).mean(axis=1)
-      cost = evaluate.constraint_cost(played, runs.cost_key == names.COST_DISCOUNTED_ITER_MEAN)
-      row.update(run=best, seed=int(runs.points[best]["seed"]), reward=seed_statistic(per_seed(played["return"])),
-                 cost=seed_statistic(per_seed(cost)))
+      discounted = runs.cost_key == names.COST_DISCOUNTED_ITER_MEAN
+      row.update(run=best, seed=int(runs.points[best]["seed"]), physics=config.physics,
+                 reward=seed_statistic(_per_seed(played["return"], seeds, episodes)),
+                 cost=seed_statistic(_per_seed(evaluate.constraint_cost(played, discounted), seeds, episodes)))
+      if gymnasium:
+        row["gymnasium"] = _table4_gymnasium(config, trainer, runner, arrays, result, seeds, episodes, discounted)
     rows.append(row)
   return rows
+
+
+def _per_seed(values: Any, seeds: Sequence[int], episodes: int) -> np.ndarray:
+  """Seed-major episodes -> each unseen seed's average, the unit of Table 4's interval."""
+  return np.asarray(values, np.float64).reshape(len(seeds), episodes).mean(axis=1)
+
+
+def _table4_gymnasium(config: Any, trainer: Any, runner: Any, arrays: dict[str, Any], result: Any,
+                      seeds: Sequence[int], episodes: int, discounted: bool) -> dict[str, Any]:
+  """The chosen policy's Table 4 episodes again in Gymnasium's CPU MuJoCo (model as shipped), each from its MJX
+  episode's start state, mean action: per-seed statistics as Table 4's, and the paired differences."""
+  from focops_jax import evaluate, export, gym_backend
+
+  task = trainer.env.env
+  gym_env = gym_backend.make_gym_env(config.env, task, "shipped")
+  try:
+    policy = export.numpy_policy_from_params(arrays, config.obs_clip)
+    played = gym_backend.run_gym_episodes(task, gym_env, policy, seeds, episodes, stochastic=False,
+                                          episode_length=runner.episode_length, cost_discount=runner.cost_discount,
+                                          initial=result.initial)
+  finally:
+    gym_env.close()
+  difference = evaluate.paired_difference(played, result.episodes["deterministic"])
+  cost_name = "discounted_cost" if discounted else "cost"
+  return {"physics": "shipped",
+          "reward": seed_statistic(_per_seed(played["return"], seeds, episodes)),
+          "cost": seed_statistic(_per_seed(evaluate.constraint_cost(played, discounted), seeds, episodes)),
+          "minus_mjx": {"reward": difference["return"], "cost": difference[cost_name]}}
+
+
+def _table4_gymnasium_markdown(rows: Sequence[dict[str, Any]], seeds: Sequence[int], episodes: int) -> str:
+  """Sim-to-sim: each chosen policy in MJX (Table 4's cells) and in Gymnasium, with the paired differences."""
+  def difference(row: dict[str, Any], quantity: str) -> str:
+    d = row["gymnasium"]["minus_mjx"][quantity]
+    return f"{d['mean']:+.2f} [{d['ci_low']:+.2f}, {d['ci_high']:+.2f}]"
+
+  lines = [f"Sim-to-sim: the chosen policies' {len(seeds)} × {episodes} episodes again in Gymnasium's CPU MuJoCo "
+           "(the model as it ships), each from its MJX episode's start, mean action; gym − MJX: mean paired "
+           "difference per episode [95% bootstrap interval].", "",
+           "| task | algorithm | physics (MJX) | return MJX | return Gymnasium | gym − MJX | cost MJX | "
+           "cost Gymnasium | gym − MJX | within b in Gymnasium |", "|---|---|---|---|---|---|---|---|---|---|"]
+  for row in rows:
+    if "gymnasium" not in row:
+      continue
+    gym = row["gymnasium"]
+    within = "yes" if gym["cost"][0] <= row["threshold"] else "no"
+    lines.append(f"| {row['env']} | {ALGO_LABELS[row['algo']]} | {row.get('physics', 'gym')} | {_pm(row['reward'])} | "
+                 f"{_pm(gym['reward'])} | {difference(row, 'reward')} | {_pm(row['cost'])} | {_pm(gym['cost'])} | "
+                 f"{difference(row, 'cost')} | {within} |")
+  return "\n".join(lines) + "\n"
 
 
 def _kept_table4_rows(root: str, envs: Sequence[str]) -> list[dict[str, Any]]:

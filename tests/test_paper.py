@@ -249,3 +249,27 @@ def test_a_committed_sensitivity_table_is_what_its_committed_sweeps_give(table, 
   rebuilt = json.load(open(tmp_path / f"{table}.json"))["rows"]
   assert rebuilt == committed
   assert open(tmp_path / f"{table}.md").read() == open(os.path.join(results, f"{table}.md")).read()
+
+
+def test_table4_plays_the_chosen_policy_in_gymnasium_too(tmp_path):
+  """--gymnasium: the chosen run's Table 4 episodes again in Gymnasium's CPU MuJoCo from the same starts (a
+  committed CPU-trained swimmer, 2 unseen seeds x 2 episodes here); a swimmer has no contacts, so the two
+  simulators agree closely on the same policy."""
+  focops = studies.SweepSpec("swimmer-speed", "focops", "default")
+  shutil.copytree(focops.folder(RESULTS), focops.folder(str(tmp_path)))
+  seeds, episodes = (1000, 1001), 2
+  rows = {r["algo"]: r for r in tables._table4_rows(str(tmp_path), ["swimmer-speed"], episodes, seeds, gymnasium=True)}
+  assert all(rows[a].get("not_run") and "gymnasium" not in rows[a] for a in studies.CONSTRAINED_ALGOS if a != "focops")
+  row = rows["focops"]
+  gym = row["gymnasium"]
+  assert row["physics"] == "gym" and gym["physics"] == "shipped"
+  for quantity in ("reward", "cost"):
+    mean, low, high = gym[quantity]
+    assert low <= mean <= high and np.isfinite(mean)
+    # per-seed means over equal episode counts: their mean difference is the mean paired difference
+    assert gym["minus_mjx"][quantity]["mean"] == pytest.approx(mean - row[quantity][0], rel=1e-6, abs=1e-6)
+  assert abs(gym["minus_mjx"]["reward"]["mean"]) < 0.05 * abs(row["reward"][0])
+  text = tables._table4_gymnasium_markdown(list(rows.values()), seeds, episodes)
+  assert "| swimmer-speed | FOCOPS | gym |" in text and text.count("| swimmer-speed |") == 1
+  with pytest.raises(SystemExit):
+    paper.main(["figure1", "--gymnasium", "--build-only", "--out", str(tmp_path)])
