@@ -148,3 +148,19 @@ def test_several_sweeps_of_one_setting_pool_their_runs_and_a_differing_one_is_re
   whole = {**halves[same[0]], "runs": halves[same[0]]["runs"] + halves[same[1]]["runs"]}
   fast = _played([1550, 1600, 1650], [79, 80, 81])
   assert fidelity.gate(fast, pooled, num_bootstrap=200) == fidelity.gate(fast, whole, num_bootstrap=200)
+
+
+def test_the_committed_halfcheetah_variants_put_its_task_change_on_two_newton_iterations():
+  """docs/envs.md's reason halfcheetah keeps `gym`: on its gym-trained policies, Gymnasium's model with 2 Newton
+  iterations (either line-search cap) loses about half the return, with 3 it keeps it within 4%, and the
+  pruned contacts change nothing."""
+  with open(os.path.join(ROOT, "benchmarks", "results", "fidelity-variants-halfcheetah.json")) as f:
+    doc = json.load(f)
+  assert len(doc["sweeps"]) == 2
+  for sweep in doc["sweeps"]:
+    returns = {name: v["return"] for name, v in sweep["variants"].items()}
+    shipped = returns["shipped"]
+    assert returns["newton2_4"] < 0.6 * shipped and returns["newton2_8"] < 0.6 * shipped
+    assert abs(returns["newton3_8"] / shipped - 1) < 0.04 and abs(returns["newton4_8"] / shipped - 1) < 0.01
+    assert abs(returns["contacts"] / shipped - 1) < 0.01
+    assert returns["nodamp,newton2_4,contacts"] < returns["nodamp,newton3_8,contacts"]

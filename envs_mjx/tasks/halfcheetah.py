@@ -47,7 +47,10 @@ HALFCHEETAH_FAST_CANDIDATE = fast_profile(HALFCHEETAH_FLOOR_GEOMS)
 # The second candidate: the first with 8 line-search steps, the cap whose 4 moved the gym-trained policies'
 # Gymnasium return by -4.9% (8: -2.9%; docs/envs.md, the variant check). It failed the task test as well
 # (sampled return 1,443 vs the gym-trained [1,500, 1,590]: results/cpu-2core/fidelity/
-# halfcheetah-speed-candidate2-discounted_steps.md), so `fast` is `gym`.
+# halfcheetah-speed-candidate2-discounted_steps.md), so `fast` is `gym`. Played instead of trained, the edits
+# one at a time put the change on the 2 Newton iterations (3 keep the gym-trained policies' return within 4%,
+# benchmarks/results/fidelity-variants-halfcheetah.json), and a Newton-3 model steps only ~1.5x `gym` (Euler
+# already): no third candidate.
 HALFCHEETAH_FAST_CANDIDATE2 = fast_profile(HALFCHEETAH_FLOOR_GEOMS, ls_iterations=8)
 
 
