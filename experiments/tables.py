@@ -124,7 +124,8 @@ def _table4_rows(root: str, envs: Sequence[str], episodes: int, seeds: Sequence[
                  reward=seed_statistic(_per_seed(played["return"], seeds, episodes)),
                  cost=seed_statistic(_per_seed(evaluate.constraint_cost(played, discounted), seeds, episodes)))
       if gymnasium:
-        row["gymnasium"] = _table4_gymnasium(config, trainer, runner, arrays, result, seeds, episodes, discounted)
+        row["gymnasium"] = _table4_gymnasium(config, trainer.env.env, runner, arrays, result, seeds, episodes,
+                                             discounted)
     rows.append(row)
   return rows
 
@@ -134,13 +135,12 @@ def _per_seed(values: Any, seeds: Sequence[int], episodes: int) -> np.ndarray:
   return np.asarray(values, np.float64).reshape(len(seeds), episodes).mean(axis=1)
 
 
-def _table4_gymnasium(config: Any, trainer: Any, runner: Any, arrays: dict[str, Any], result: Any,
+def _table4_gymnasium(config: Any, task: Any, runner: Any, arrays: dict[str, Any], result: Any,
                       seeds: Sequence[int], episodes: int, discounted: bool) -> dict[str, Any]:
   """The chosen policy's Table 4 episodes again in Gymnasium's CPU MuJoCo (model as shipped), each from its MJX
   episode's start state, mean action: per-seed statistics as Table 4's, and the paired differences."""
   from focops_jax import evaluate, export, gym_backend
 
-  task = trainer.env.env
   gym_env = gym_backend.make_gym_env(config.env, task, "shipped")
   try:
     policy = export.numpy_policy_from_params(arrays, config.obs_clip)
