@@ -21,11 +21,35 @@ ROW_KEY = ("kind", "env", "num_envs", "num_runs", "unroll_length", "num_devices"
 
 
 def device_slug(name: str | None = None) -> str:
+  """A card's short name (nvidia-h100), or a CPU's core count (cpu-2core): the results file's name."""
   name = name or device_name()
   if name.startswith("CPU"):
-    return f"cpu-{os.cpu_count()}core"
+    return f"cpu-{_cpu_cores(name)}core"
   slug = re.sub(r"[^a-z0-9]+", "-", name.lower()).strip("-")
   return slug.replace("-80gb-hbm3", "").replace("-hbm3", "")
+
+
+def _cpu_cores(name: str) -> int:
+  """The cores a CPU device name states ("CPU AMD EPYC (2 cores)"), so a file from another machine is named
+  by its own count; this machine's where the name has none."""
+  found = re.search(r"\((\d+) cores?\)", name)
+  return int(found.group(1)) if found else (os.cpu_count() or 1)
+
+
+def results_path(name: str | None = None, results_dir: str = RESULTS_DIR) -> str:
+  """The device's results file: `<device_slug>.json`, unless that is a CPU file holding another CPU model's rows
+  (two 2-core machines): then the slug with the model, e.g. cpu-amd-epyc-2core.json beside an Intel Xeon's
+  cpu-2core.json, so rows of different processors never share a file."""
+  name = name or device_name()
+  path = os.path.join(results_dir, f"{device_slug(name)}.json")
+  if name.startswith("CPU") and os.path.exists(path):
+    with open(path) as f:
+      held = json.load(f).get("device")
+    if held not in (None, name):
+      model = re.sub(r"\((R|TM)\)|\bprocessor\b|\(\d+ cores?\)", " ", name[len("CPU"):], flags=re.IGNORECASE)
+      model = re.sub(r"[^a-z0-9]+", "-", model.lower()).strip("-")
+      path = os.path.join(results_dir, f"cpu-{model}-{_cpu_cores(name)}core.json")
+  return path
 
 
 def join_tags(*parts: str | None) -> str:
@@ -67,19 +91,19 @@ def merge_rows(path: str, new_rows: Iterable[dict[str, Any]], *, device: str | N
 
 
 def import_results(src: str, results_dir: str = RESULTS_DIR) -> str:
-  """Merge a results file written on another machine into `results_dir/<its device's slug>.json`."""
+  """Merge a results file written on another machine into its device's file under `results_dir` (`results_path`)."""
   with open(src) as f:
     doc = json.load(f)
   if not doc.get("rows") or "device" not in doc:
     raise ValueError(f"{src} is not a results file (needs 'device' and non-empty 'rows')")
-  path = os.path.join(results_dir, f"{device_slug(doc['device'])}.json")
+  path = results_path(doc["device"], results_dir)
   merge_rows(path, doc["rows"], device=doc["device"], commit=doc.get("commit", "unknown"),
              package_versions=doc.get("versions", {}))
   return path
 
 
 def default_results_path() -> str:
-  return os.path.join(RESULTS_DIR, f"{device_slug()}.json")
+  return results_path()
 
 
 if __name__ == "__main__":  # python -m benchmarks.results_io FILE...: import other machines' results

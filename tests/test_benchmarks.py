@@ -1,6 +1,7 @@
 """The benchmark scripts run end to end (smoke size, on a probe env) and write the results schema."""
 
 import json
+import os
 
 import pytest
 
@@ -89,6 +90,20 @@ def test_import_results_files_rows_under_the_source_device(tmp_path):
   with pytest.raises(ValueError, match="not a results file"):
     (tmp_path / "empty.json").write_text("{}")
     results_io.import_results(str(tmp_path / "empty.json"))
+
+
+def test_two_cpu_models_with_the_same_core_count_get_files_of_their_own(tmp_path):
+  """The first CPU keeps cpu-<n>core.json; another model of as many cores (another machine's file imported,
+  or a benchmark run there) gets its model in the name instead of a refusal; the count is the name's own."""
+  row = dict(kind="env_only", env="x", num_envs=1, num_runs=1, unroll_length=5, steps_per_sec=1.0)
+  paths = []
+  for device in ("CPU Intel(R) Xeon(R) Processor (2 cores)", "CPU AMD EPYC (2 cores)", "CPU AMD EPYC (2 cores)",
+                 "CPU AMD EPYC (64 cores)"):
+    src = tmp_path / "src.json"
+    src.write_text(json.dumps(dict(device=device, commit="abc1234", rows=[row])))
+    paths.append(os.path.basename(results_io.import_results(str(src), str(tmp_path / "results"))))
+  assert paths == ["cpu-2core.json", "cpu-amd-epyc-2core.json", "cpu-amd-epyc-2core.json", "cpu-64core.json"]
+  assert json.load(open(tmp_path / "results" / "cpu-amd-epyc-2core.json"))["device"] == "CPU AMD EPYC (2 cores)"
 
 
 def test_device_slug_names_cards_simply():
