@@ -97,7 +97,8 @@ def _table4_choice(runs: SweepRuns) -> tuple[int, int | None]:
 
 def _table4_rows(root: str, envs: Sequence[str], episodes: int, seeds: Sequence[int],
                  gymnasium: bool = False) -> list[dict[str, Any]]:
-  from focops_jax.saved_policy import load_run_policy, sweep_config
+  from experiments.fidelity import load_sweep
+  from focops_jax.saved_policy import load_run_policy
   from focops_jax import evaluate
   from focops_jax.train import make_train
 
@@ -113,7 +114,7 @@ def _table4_rows(root: str, envs: Sequence[str], episodes: int, seeds: Sequence[
     row = {"env": spec.env, "algo": spec.algo, "threshold": runs.threshold, "feasible_seeds": feasible}
     if best is not None:
       # The sweep's own config: the physics profile, network and observation clip its policies trained with.
-      config = sweep_config(folder)
+      config = load_sweep(folder)[0]
       trainer = make_train(config)
       runner = evaluate.make_episode_runner(trainer.env, trainer.networks, config.obs_clip)
       arrays = load_run_policy(folder, best)

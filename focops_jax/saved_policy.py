@@ -169,13 +169,6 @@ def is_sweep_folder(path: str) -> bool:
   return os.path.isdir(path) and any(os.path.exists(os.path.join(path, name)) for name in (SWEEP_FILE, POLICIES_DIR))
 
 
-def sweep_config(out_dir: str) -> TrainConfig:
-  """The TrainConfig a finished sweep's runs share (its sweep.json's "config"; each run's point and seed on top)."""
-  path = os.path.join(out_dir, SWEEP_FILE)
-  with open(path) as f:
-    return config_from_json(json.load(f)["config"], path)
-
-
 def load_run_policy(out_dir: str, run: int) -> dict[str, Any]:
   """Run `run`'s final policy from a finished sweep, as `Trainer.policy_params` gives it
   ({"policy": params, "obs_mean", "obs_std"}, NumPy), e.g. for `focops_jax.evaluate`."""
