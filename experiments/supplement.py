@@ -1,0 +1,225 @@
+"""Where the supplement stands at the paper's protocol: which study has run on which task, where, on what
+physics and in how much wall time, and the headline of Tables 5-8 beside the paper's.
+
+    python -m experiments.supplement results        # -> results/supplement.md, results/supplement.json
+
+Reads every study root under the folder (`<root>/sweeps/*/sweep.json` and the tables built there); nothing is
+rerun. A (study, task) cell counts as done when every sweep it needs finished in one root at the paper's
+protocol (10 seeds, 10^6 samples a run, the paper's whole grid) on a model its physics profile still names
+today: a sweep whose recorded `physics_profile` differs from what that profile means in this code (a `fast`
+candidate that later failed the fidelity gate) is "superseded", not done. The README's results section
+embeds supplement.md (a test keeps both true).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+from typing import Any, Sequence
+
+from experiments import studies
+from experiments.studies import CIRCLE_TASKS, SENSITIVITY, SPEED_TASKS, SweepSpec
+from experiments.sweep_results import read_json
+from focops_jax import metadata, outputs
+
+PROTOCOL_SEEDS = 10
+PROTOCOL_SAMPLES = 1_000_000
+STUDY_LABELS = {"thresholds": "App. E thresholds (PPO)", "figure1": "Figure 1 (4 constrained algorithms)",
+                "table4": "Table 4", "figure3": "Figure 3", "table5": "Table 5 (FOCOPS, λ)",
+                "table6": "Table 6 (FOCOPS, ν_max)", "table7": "Table 7 (PPO-L, ν_max)",
+                "table8": "Table 8 (TRPO-L, ν_max)"}
+DEFAULT_POINT = {"table5": 1.5, "table6": 2.0, "table7": 2.0, "table8": 2.0}  # Table 3's λ and ν_max
+AXIS_LABELS = {"lam": "λ", "nu_max": "ν_max"}
+TASKS = SPEED_TASKS + CIRCLE_TASKS
+
+
+def study_tasks(study: str) -> tuple[str, ...]:
+  """The tasks the paper runs `study` on: the eight for Figure 1 and Table 4, the six robots otherwise."""
+  return TASKS if study in ("figure1", "table4") else SPEED_TASKS
+
+
+def study_sweeps(study: str, task: str) -> list[SweepSpec]:
+  """The sweeps of `study` on `task` whose runs the cell reports (the PPO normaliser belongs to App. E)."""
+  if study == "thresholds":
+    return studies.thresholds_specs([task])
+  if study in ("figure1", "table4"):
+    return studies.figure1_specs([task])
+  if study == "figure3":
+    return [SweepSpec(task, "focops", "calibrated")]
+  return studies.sensitivity_specs(study, [task])[:1]
+
+
+@dataclasses.dataclass(frozen=True)
+class Cell:
+  study: str
+  task: str
+  status: str            # "done", "partial" (a smaller protocol), "superseded" (physics changed since), "missing"
+  root: str | None = None
+  device: str = ""
+  physics: str = ""
+  seeds: int = 0
+  wall_s: float = 0.0    # the cell's sweeps, every segment of a resumed one
+  sweeps: tuple[str, ...] = ()
+  sweep_walls: tuple[float, ...] = ()
+
+  def text(self) -> str:
+    if self.status == "missing":
+      return "—"
+    where = f"{_short_device(self.device)}, {self.physics}"
+    if self.status == "done":
+      return f"✓ {where}, {self.wall_s:,.0f} s"
+    if self.status == "superseded":
+      return f"superseded physics ({where})"
+    return f"{self.seeds} seeds ({where})"
+
+
+def _short_device(name: str) -> str:
+  for card in ("H100", "H200", "A100"):
+    if card in name:
+      return card
+  return "CPU" if name.startswith("CPU") else name
+
+
+def _physics_current(manifest: dict[str, Any]) -> bool:
+  """Whether the model the sweep trained on is what its profile names today (gym's never changed)."""
+  recorded = manifest.get("physics_profile")
+  if not recorded or recorded.get("name", "gym") == "gym":
+    return True
+  today = outputs.physics_profile({"env": manifest["config"]["env"], "physics": recorded["name"]}) or {}
+  return all(today.get(key) == value for key, value in recorded.items() if key in today)
+
+
+def _full_protocol(study: str, spec: SweepSpec, manifest: dict[str, Any]) -> bool:
+  if len(manifest.get("seeds", ())) < PROTOCOL_SEEDS or manifest["config"]["total_samples"] < PROTOCOL_SAMPLES:
+    return False
+  if study in SENSITIVITY:
+    _, axis, values, _ = SENSITIVITY[study]
+    got = manifest.get("axes", {}).get(axis, [])
+    return len(got) == len(values) and all(float(a) == float(b) for a, b in zip(sorted(got), sorted(values)))
+  return True
+
+
+def _cell_in(root: str, study: str, task: str) -> Cell | None:
+  specs = study_sweeps(study, task)
+  if not all(spec.finished(root) for spec in specs):
+    return None
+  if study == "table4":
+    path = os.path.join(root, "table4.json")
+    if not os.path.exists(path) or not any(row.get("env") == task for row in read_json(path)["rows"]):
+      return None
+  manifests = [read_json(os.path.join(spec.folder(root), "sweep.json")) for spec in specs]
+  full = all(_full_protocol(study, spec, m) for spec, m in zip(specs, manifests))
+  current = all(_physics_current(m) for m in manifests)
+  status = "superseded" if not current else "done" if full else "partial"
+  physics = sorted({(m.get("physics_profile") or {}).get("name", "gym") for m in manifests})
+  devices = sorted({m["device"] for m in manifests})
+  walls = tuple(float(m.get("wall_s_all_segments", m.get("wall_s", 0.0))) for m in manifests)
+  return Cell(study, task, status, root, " + ".join(devices), "/".join(physics),
+              min(len(m.get("seeds", ())) for m in manifests), sum(walls),
+              tuple(os.path.relpath(spec.folder(root), os.path.dirname(root)) for spec in specs), walls)
+
+
+RANK = {"done": 0, "partial": 1, "superseded": 2}
+
+
+def survey(results_dir: str) -> list[Cell]:
+  """Per study and task, the best cell any root under `results_dir` has (done > partial > superseded; among
+  equals the most seeds, then the root's name)."""
+  roots = sorted(os.path.join(results_dir, d) for d in os.listdir(results_dir)
+                 if os.path.isdir(os.path.join(results_dir, d, "sweeps")))
+  cells = []
+  for study in STUDY_LABELS:
+    for task in study_tasks(study):
+      found = [c for c in (_cell_in(root, study, task) for root in roots) if c is not None]
+      found.sort(key=lambda c: (RANK[c.status], -c.seeds, c.root))
+      cells.append(found[0] if found else Cell(study, task, "missing"))
+  return cells
+
+
+def _headline_rows(cells: Sequence[Cell]) -> list[str]:
+  """Tables 5-8 at Table 3's setting, ours [95% interval] (paper's), for every done task."""
+  lines = []
+  for study in SENSITIVITY:
+    point = DEFAULT_POINT[study]
+    _, axis, _, paper = SENSITIVITY[study]
+    for cell in cells:
+      if cell.study != study or cell.status != "done":
+        continue
+      table = read_json(os.path.join(cell.root, f"{study}.json"))
+      row = next((r for r in table["rows"] if float(r[axis]) == point and cell.task in r), None)
+      if row is None:
+        continue
+      theirs = paper.get(point, {}).get(cell.task)
+      values = []
+      for i in (0, 1):
+        low, high = row["intervals"][cell.task][i]
+        values.append(f"{row[cell.task][i]:.2f} [{low:.2f}, {high:.2f}]" + (f" ({theirs[i]:.2f})" if theirs else ""))
+      lines.append(f"| {STUDY_LABELS[study].split(' (')[0]}, {AXIS_LABELS[axis]} = {point:g} | {cell.task} | {values[0]} | "
+                   f"{values[1]} | {_short_device(cell.device)}, {cell.physics} |")
+  return lines
+
+
+def markdown(cells: Sequence[Cell]) -> str:
+  by_key = {(c.study, c.task): c for c in cells}
+  lines = [f"The supplement at the paper's protocol ({PROTOCOL_SEEDS} seeds × 10⁶ samples a run, the whole grid): "
+           "✓ card, physics profile, wall time of the cell's sweeps (compile and every resumed segment "
+           "included; the PPO normaliser counted once, under App. E); \"N seeds\" a smaller run; \"superseded\" "
+           "a model its profile no longer names; — not run. Built by `python -m experiments.supplement results`.",
+           "", "| study | " + " | ".join(TASKS) + " |", "|---|" + "---|" * len(TASKS)]
+  for study, label in STUDY_LABELS.items():
+    tasks = study_tasks(study)
+    lines.append(f"| {label} | " + " | ".join(by_key[(study, t)].text() if t in tasks else "n/a" for t in TASKS)
+                 + " |")
+  done = [c for c in cells if c.status == "done"]
+  walls = {(sweep, c.device): wall for c in done for sweep, wall in zip(c.sweeps, c.sweep_walls)}  # Table 4
+  per_device: dict[str, float] = {}                                  # and Figure 1 share their sweeps
+  for (_, device), wall in walls.items():
+    per_device[device] = per_device.get(device, 0.0) + wall
+  lines += ["", f"Done: {len(done)} of {len(cells)} cells; their sweeps' wall time: "
+            + ("; ".join(f"{wall:,.0f} s on {device}" for device, wall in sorted(per_device.items())) or "none")
+            + "."]
+  headline = _headline_rows(cells)
+  if headline:
+    lines += ["", "Tables 5–8 at Table 3's setting, done cells: return / cost over unconstrained PPO's, seed means "
+              "[bootstrap 95% interval] (the paper's, v3 tasks, in brackets):", "",
+              "| table | task | return / PPO | cost / PPO | card, physics |", "|---|---|---|---|---|", *headline]
+  return "\n".join(lines) + "\n"
+
+
+README_BEGIN, README_END = "<!-- supplement -->", "<!-- /supplement -->"
+
+
+def with_readme_block(readme: str, text: str) -> str:
+  """The README with supplement.md's text between its markers."""
+  head, rest = readme.split(README_BEGIN)
+  return head + README_BEGIN + "\n" + text + README_END + rest.split(README_END)[1]
+
+
+def build(results_dir: str) -> str:
+  """Writes supplement.md and .json in `results_dir`, and the block of the README beside it if it has one."""
+  cells = survey(results_dir)
+  text = markdown(cells)
+  metadata.write_atomic(os.path.join(results_dir, "supplement.md"), text)
+  readme = os.path.join(os.path.dirname(os.path.abspath(results_dir)), "README.md")
+  if os.path.exists(readme) and README_BEGIN in open(readme).read():
+    metadata.write_atomic(readme, with_readme_block(open(readme).read(), text))
+  outputs.write_json(os.path.join(results_dir, "supplement.json"),
+                     {"protocol": {"seeds": PROTOCOL_SEEDS, "samples": PROTOCOL_SAMPLES},
+                      "cells": [dataclasses.asdict(c) for c in cells]})
+  return text
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+  parser = argparse.ArgumentParser(prog="python -m experiments.supplement", description=__doc__.split("\n\n")[0])
+  parser.add_argument("results", nargs="?", default="results", help="the folder of study roots")
+  args = parser.parse_args(argv)
+  if not os.path.isdir(args.results):
+    parser.error(f"{args.results} is not a folder")
+  print(build(args.results), end="")
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(main())

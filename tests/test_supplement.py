@@ -1,0 +1,75 @@
+"""experiments.supplement: the protocol survey of every committed study root, and what makes a cell done."""
+
+import json
+import os
+import shutil
+
+import pytest
+
+from experiments import supplement
+
+RESULTS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "results")
+README = os.path.join(os.path.dirname(RESULTS), "README.md")
+PPO = "hopper-speed-ppo-unconstrained"  # a committed 10-seed, 10^6-sample `fast` normaliser (no policies)
+
+
+def test_the_committed_survey_and_the_readme_block_are_what_the_committed_results_give():
+  text = supplement.markdown(supplement.survey(RESULTS))
+  assert open(os.path.join(RESULTS, "supplement.md")).read() == text
+  readme = open(README).read()
+  assert supplement.with_readme_block(readme, text) == readme
+
+
+def _cell(root, study="thresholds", task="hopper-speed"):
+  return next(c for c in supplement.survey(str(root)) if (c.study, c.task) == (study, task))
+
+
+def _edit(folder, **fields):
+  path = os.path.join(folder, "sweep.json")
+  manifest = json.load(open(path))
+  manifest.update(fields)
+  json.dump(manifest, open(path, "w"))
+
+
+def test_a_cell_is_done_only_at_the_protocol_on_todays_model(tmp_path):
+  root = tmp_path / "results" / "gpu"
+  (tmp_path / "results").mkdir()
+  assert {c.status for c in supplement.survey(str(tmp_path / "results"))} == {"missing"}  # no root yet
+  folder = root / "sweeps" / PPO
+  shutil.copytree(os.path.join(RESULTS, "nvidia-h100-fast", "sweeps", PPO), folder)
+  cell = _cell(tmp_path / "results")
+  assert (cell.status, cell.seeds, cell.physics) == ("done", 10, "fast")
+  assert cell.text().startswith("✓ H200, fast, ") and cell.wall_s > 0
+  assert _cell(tmp_path / "results", task="walker2d-speed").text() == "—"
+
+  manifest = json.load(open(folder / "sweep.json"))
+  _edit(folder, seeds=[0, 1, 2])
+  assert _cell(tmp_path / "results").text() == "3 seeds (H200, fast)"
+
+  # A `fast` the task no longer has (e.g. a candidate that failed the gate after the sweep ran).
+  _edit(folder, seeds=manifest["seeds"], physics_profile={**manifest["physics_profile"], "solver_iterations": 99})
+  assert _cell(tmp_path / "results").status == "superseded"
+
+  # A smaller grid than the paper's is not its table.
+  _edit(folder, physics_profile=manifest["physics_profile"])
+  grid = root / "sweeps" / "hopper-speed-focops-nu_max"
+  shutil.copytree(folder, grid)
+  _edit(grid, axes={"nu_max": [1.0, 2.0]})
+  assert _cell(tmp_path / "results", "table6").status == "partial"
+  _edit(grid, axes={"nu_max": [1.0, 2.0, 3.0, 5.0, 10.0, float("inf")]})
+  assert _cell(tmp_path / "results", "table6").status == "done"
+
+
+def test_the_best_root_wins_and_the_readme_block_is_replaced(tmp_path):
+  results = tmp_path / "results"
+  for root, seeds in (("a-cpu", [0, 1, 2]), ("b-gpu", list(range(10)))):
+    folder = results / root / "sweeps" / PPO
+    shutil.copytree(os.path.join(RESULTS, "nvidia-h100-fast", "sweeps", PPO), folder)
+    _edit(folder, seeds=seeds)
+  assert _cell(results).root == str(results / "b-gpu")
+  (tmp_path / "README.md").write_text(f"intro\n{supplement.README_BEGIN}\nstale\n{supplement.README_END}\nrest\n")
+  text = supplement.build(str(results))
+  assert (tmp_path / "README.md").read_text() == f"intro\n{supplement.README_BEGIN}\n{text}{supplement.README_END}\nrest\n"
+  assert json.load(open(results / "supplement.json"))["protocol"] == {"seeds": 10, "samples": 1_000_000}
+  with pytest.raises(SystemExit):
+    supplement.main([str(tmp_path / "nowhere")])
