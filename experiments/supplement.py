@@ -156,8 +156,9 @@ def _headline_rows(cells: Sequence[Cell]) -> list[str]:
       for i in (0, 1):
         low, high = row["intervals"][cell.task][i]
         values.append(f"{row[cell.task][i]:.2f} [{low:.2f}, {high:.2f}]" + (f" ({theirs[i]:.2f})" if theirs else ""))
-      lines.append(f"| {STUDY_LABELS[study].split(' (')[0]}, {AXIS_LABELS[axis]} = {point:g} | {cell.task} | {values[0]} | "
-                   f"{values[1]} | {_short_device(cell.device)}, {cell.physics} |")
+      label = f"{STUDY_LABELS[study].split(' (')[0]}, {AXIS_LABELS[axis]} = {point:g}"
+      where = f"{_short_device(cell.device)}, {cell.physics}"
+      lines.append(f"| {label} | {cell.task} | {values[0]} | {values[1]} | {where} |")
   return lines
 
 

@@ -69,7 +69,8 @@ def test_the_best_root_wins_and_the_readme_block_is_replaced(tmp_path):
   assert _cell(results).root == str(results / "b-gpu")
   (tmp_path / "README.md").write_text(f"intro\n{supplement.README_BEGIN}\nstale\n{supplement.README_END}\nrest\n")
   text = supplement.build(str(results))
-  assert (tmp_path / "README.md").read_text() == f"intro\n{supplement.README_BEGIN}\n{text}{supplement.README_END}\nrest\n"
+  begin, end = supplement.README_BEGIN, supplement.README_END
+  assert (tmp_path / "README.md").read_text() == f"intro\n{begin}\n{text}{end}\nrest\n"
   assert json.load(open(results / "supplement.json"))["protocol"] == {"seeds": 10, "samples": 1_000_000}
   with pytest.raises(SystemExit):
     supplement.main([str(tmp_path / "nowhere")])
