@@ -30,7 +30,6 @@ STUDY_LABELS = {"thresholds": "App. E thresholds (PPO)", "figure1": "Figure 1 (4
                 "table4": "Table 4", "figure3": "Figure 3", "table5": "Table 5 (FOCOPS, λ)",
                 "table6": "Table 6 (FOCOPS, ν_max)", "table7": "Table 7 (PPO-L, ν_max)",
                 "table8": "Table 8 (TRPO-L, ν_max)"}
-DEFAULT_POINT = {"table5": 1.5, "table6": 2.0, "table7": 2.0, "table8": 2.0}  # Table 3's λ and ν_max
 AXIS_LABELS = {"lam": "λ", "nu_max": "ν_max"}
 TASKS = SPEED_TASKS + CIRCLE_TASKS
 
@@ -60,19 +59,25 @@ class Cell:
   device: str = ""
   physics: str = ""
   seeds: int = 0
-  wall_s: float = 0.0    # the cell's sweeps, every segment of a resumed one
   sweeps: tuple[str, ...] = ()
-  sweep_walls: tuple[float, ...] = ()
+  sweep_walls: tuple[float, ...] = ()  # per sweep, every segment of a resumed one
+
+  @property
+  def wall_s(self) -> float:
+    return sum(self.sweep_walls)
+
+  @property
+  def where(self) -> str:
+    return f"{_short_device(self.device)}, {self.physics}"
 
   def text(self) -> str:
     if self.status == "missing":
       return "—"
-    where = f"{_short_device(self.device)}, {self.physics}"
     if self.status == "done":
-      return f"✓ {where}, {self.wall_s:,.0f} s"
+      return f"✓ {self.where}, {self.wall_s:,.0f} s"
     if self.status == "superseded":
-      return f"superseded physics ({where})"
-    return f"{self.seeds} seeds ({where})"
+      return f"superseded physics ({self.where})"
+    return f"{self.seeds} seeds ({self.where})"
 
 
 def _short_device(name: str) -> str:
@@ -91,7 +96,7 @@ def _physics_current(manifest: dict[str, Any]) -> bool:
   return all(today.get(key) == value for key, value in recorded.items() if key in today)
 
 
-def _full_protocol(study: str, spec: SweepSpec, manifest: dict[str, Any]) -> bool:
+def _full_protocol(study: str, manifest: dict[str, Any]) -> bool:
   if len(manifest.get("seeds", ())) < PROTOCOL_SEEDS or manifest["config"]["total_samples"] < PROTOCOL_SAMPLES:
     return False
   if study in SENSITIVITY:
@@ -110,14 +115,14 @@ def _cell_in(root: str, study: str, task: str) -> Cell | None:
     if not os.path.exists(path) or not any(row.get("env") == task for row in read_json(path)["rows"]):
       return None
   manifests = [read_json(os.path.join(spec.folder(root), "sweep.json")) for spec in specs]
-  full = all(_full_protocol(study, spec, m) for spec, m in zip(specs, manifests))
+  full = all(_full_protocol(study, m) for m in manifests)
   current = all(_physics_current(m) for m in manifests)
   status = "superseded" if not current else "done" if full else "partial"
   physics = sorted({(m.get("physics_profile") or {}).get("name", "gym") for m in manifests})
   devices = sorted({m["device"] for m in manifests})
   walls = tuple(float(m.get("wall_s_all_segments", m.get("wall_s", 0.0))) for m in manifests)
   return Cell(study, task, status, root, " + ".join(devices), "/".join(physics),
-              min(len(m.get("seeds", ())) for m in manifests), sum(walls),
+              min(len(m.get("seeds", ())) for m in manifests),
               tuple(os.path.relpath(spec.folder(root), os.path.dirname(root)) for spec in specs), walls)
 
 
@@ -139,14 +144,17 @@ def survey(results_dir: str) -> list[Cell]:
 
 
 def _headline_rows(cells: Sequence[Cell]) -> list[str]:
-  """Tables 5-8 at Table 3's setting, ours [95% interval] (paper's), for every done task."""
+  """Tables 5-8 at Table 3's setting of the table's algorithm (`paper_config`'s λ or ν_max: PPO-L's ν_max is 1,
+  the others' 2), ours [95% interval] (paper's), for every done task."""
+  from focops_jax.config import paper_config
+
   lines = []
   for study in SENSITIVITY:
-    point = DEFAULT_POINT[study]
-    _, axis, _, paper = SENSITIVITY[study]
+    algo, axis, _, paper = SENSITIVITY[study]
     for cell in cells:
       if cell.study != study or cell.status != "done":
         continue
+      point = float(getattr(paper_config(cell.task, algo=algo), axis))
       table = read_json(os.path.join(cell.root, f"{study}.json"))
       row = next((r for r in table["rows"] if float(r[axis]) == point and cell.task in r), None)
       if row is None:
@@ -157,8 +165,7 @@ def _headline_rows(cells: Sequence[Cell]) -> list[str]:
         low, high = row["intervals"][cell.task][i]
         values.append(f"{row[cell.task][i]:.2f} [{low:.2f}, {high:.2f}]" + (f" ({theirs[i]:.2f})" if theirs else ""))
       label = f"{STUDY_LABELS[study].split(' (')[0]}, {AXIS_LABELS[axis]} = {point:g}"
-      where = f"{_short_device(cell.device)}, {cell.physics}"
-      lines.append(f"| {label} | {cell.task} | {values[0]} | {values[1]} | {where} |")
+      lines.append(f"| {label} | {cell.task} | {values[0]} | {values[1]} | {cell.where} |")
   return lines
 
 
@@ -204,11 +211,14 @@ def build(results_dir: str) -> str:
   text = markdown(cells)
   metadata.write_atomic(os.path.join(results_dir, "supplement.md"), text)
   readme = os.path.join(os.path.dirname(os.path.abspath(results_dir)), "README.md")
-  if os.path.exists(readme) and README_BEGIN in open(readme).read():
-    metadata.write_atomic(readme, with_readme_block(open(readme).read(), text))
+  if os.path.exists(readme):
+    with open(readme) as f:
+      current = f.read()
+    if README_BEGIN in current:
+      metadata.write_atomic(readme, with_readme_block(current, text))
   outputs.write_json(os.path.join(results_dir, "supplement.json"),
                      {"protocol": {"seeds": PROTOCOL_SEEDS, "samples": PROTOCOL_SAMPLES},
-                      "cells": [dataclasses.asdict(c) for c in cells]})
+                      "cells": [{**dataclasses.asdict(c), "wall_s": c.wall_s} for c in cells]})
   return text
 
 

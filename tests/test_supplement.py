@@ -15,6 +15,9 @@ PPO = "hopper-speed-ppo-unconstrained"  # a committed 10-seed, 10^6-sample `fast
 
 def test_the_committed_survey_and_the_readme_block_are_what_the_committed_results_give():
   text = supplement.markdown(supplement.survey(RESULTS))
+  # each table's headline at its algorithm's Table 3 value: PPO-L's nu_max is 1, FOCOPS's and TRPO-L's 2
+  assert "| Table 7, ν_max = 1 | hopper-speed |" in text and "| Table 6, ν_max = 2 | hopper-speed |" in text
+  assert "| Table 8, ν_max = 2 | hopper-speed |" in text and "| Table 5, λ = 1.5 | hopper-speed |" in text
   assert open(os.path.join(RESULTS, "supplement.md")).read() == text
   readme = open(README).read()
   assert supplement.with_readme_block(readme, text) == readme
