@@ -17,7 +17,8 @@ experiments/sweep_results.py, the builders experiments/tables.py and experiments
 Every sweep a study needs runs with `focops_jax.sweep.run_sweep` into `<out>/sweeps/<env>-<algo>-<what>`,
 checkpointed: a study killed part way (or cut at a time limit) continues where it stopped when the same
 command runs again, and a sweep that finished is read back, not rerun; studies share sweeps (Table 4
-evaluates Figure 1's runs, Tables 5-8 and App. E share the unconstrained PPO runs). Builders write CSV,
+evaluates Figure 1's runs, Tables 5-8 and App. E share the unconstrained PPO runs, and a Figure 1 sweep is
+read out of a finished Tables 5-8 grid of the root that ran its runs, unless --no-grid-slices). Builders write CSV,
 PNG and Markdown next to `<out>/sweeps`, with the paper's numbers (experiments/paper_values.py) beside ours.
 """
 
@@ -70,6 +71,9 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
   parser.add_argument("--algos", nargs="+", default=None, metavar="ALGO",
                       help="run only these algorithms' sweeps of the study (e.g. to split it over processes or "
                            "calls); the figure or table is built from whatever sweeps the root has")
+  parser.add_argument("--no-grid-slices", action="store_false", dest="grid_slices",
+                      help="train a Figure 1 sweep even where a finished Tables 5-8 grid of the root ran its runs "
+                           "(by default they are read out of it: experiments/grid_slices.py)")
   parser.add_argument("--keep-other-tasks", action="store_true",
                       help="table4: keep the rows table4.json has for tasks not in --envs (checked against their "
                            "sweeps) and evaluate only --envs")
@@ -105,7 +109,7 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
   envs = tuple(args.envs or default_envs)
   scale = Scale(seeds=args.seeds, samples=int(samples), runs_per_group=args.runs_per_group,
                 progress_every=args.progress_every, checkpoint_every=args.checkpoint_every,
-                config_overrides=overrides, config_file=args.config)
+                config_overrides=overrides, config_file=args.config, grid_slices=args.grid_slices)
   try:
     specs = {"thresholds": lambda: thresholds_specs(envs), "figure1": lambda: figure1_specs(envs),
              "figure3": lambda: figure3_specs(envs, args.out), "table4": lambda: figure1_specs(envs)}

@@ -3,7 +3,8 @@
 Every sweep a study needs runs with `focops_jax.sweep.run_sweep` into `<out>/sweeps/<env>-<algo>-<what>`,
 checkpointed: a study killed part way (or cut at a time limit) continues where it stopped when the same
 command runs again, and a sweep that finished is read back, not rerun; studies share sweeps (Table 4
-evaluates Figure 1's runs, Tables 5-8 and App. E share the unconstrained PPO runs). The command line is
+evaluates Figure 1's runs, Tables 5-8 and App. E share the unconstrained PPO runs, and a Figure 1 sweep is read
+out of a Tables 5-8 grid that ran it: experiments/grid_slices.py). The command line is
 experiments/paper.py (`focops paper STUDY`); the builders are experiments/tables.py and experiments/figures.py.
 """
 
@@ -15,7 +16,7 @@ import math
 import os
 from typing import Any, Callable, Sequence
 
-from experiments import paper_values
+from experiments import grid_slices, paper_values
 from experiments.sweep_results import read_json
 from focops_jax import outputs
 from focops_jax.thresholds import calibrated_thresholds
@@ -57,6 +58,9 @@ class Scale:
   # A TOML file of TrainConfig fields (and `preset`), read as `focops sweep --config FILE` reads it: preset <
   # file < config_overrides < the study's own env, algo and samples.
   config_file: str | None = None
+  # A one-setting sweep (Figure 1's) is read out of a finished grid of the root that ran the same runs
+  # (experiments/grid_slices.py) unless this is off.
+  grid_slices: bool = True
 
 
 def study_config(spec: SweepSpec, scale: Scale):
@@ -95,6 +99,7 @@ def run_specs(specs: Sequence[SweepSpec], root: str, scale: Scale, log: Callable
       if os.path.exists(done_file) and checkpoint.same_identity(read_json(done_file).get("identity") or {}, identity):
         return "finished"
       resume = checkpoint.newest_step(os.path.join(folder, "checkpoints")) is not None
+      source = None if resume or axes or not scale.grid_slices else grid_slices.find_grid(root, config, seeds, identity)
       os.makedirs(folder, exist_ok=True)
       # The same config.toml and provenance.json as `focops sweep` writes, so a study's sweep says what ran it.
       provenance.record_run(folder, config, study, {
@@ -102,11 +107,17 @@ def run_specs(specs: Sequence[SweepSpec], root: str, scale: Scale, log: Callable
           "runs_per_group": scale.runs_per_group, "config_overrides": dict(scale.config_overrides),
           **({"config_file": scale.config_file} if scale.config_file is not None else {})},
           program=program)
+      if source is not None:
+        grid_slices.write_slice(source, folder, config, seeds, identity)
+        return f"read out of {os.path.basename(source.folder)} at {source.label()} (its runs, not trained again)"
       return "resume" if resume else "new"
 
     found = multihost.agreed(state, f"sharing process 0's reading of {folder}")
     if found == "finished":
       log(f"{folder}: finished, read back")
+      continue
+    if found.startswith("read out of"):
+      log(f"{folder}: {found}")
       continue
     log(f"{folder}: {'resuming' if found == 'resume' else 'running'} {ALGO_LABELS[spec.algo]} on {spec.env}, "
         f"{len(seeds)} seeds x {scale.samples:,} samples{' over ' + str(axes) if axes else ''}")

@@ -173,7 +173,8 @@ def markdown(cells: Sequence[Cell]) -> str:
   by_key = {(c.study, c.task): c for c in cells}
   lines = [f"The supplement at the paper's protocol ({PROTOCOL_SEEDS} seeds × 10⁶ samples a run, the whole grid): "
            "✓ card, physics profile, wall time of the cell's sweeps (compile and every resumed segment "
-           "included; the PPO normaliser counted once, under App. E); \"N seeds\" a smaller run; \"superseded\" "
+           "included; the PPO normaliser counted once, under App. E; a Figure 1 sweep read out of a Tables 5–8 grid "
+           "counts none: the grid's cell counts it); \"N seeds\" a smaller run; \"superseded\" "
            "a model its profile no longer names; — not run. Built by `python -m experiments.supplement results`.",
            "", "| study | " + " | ".join(TASKS) + " |", "|---|" + "---|" * len(TASKS)]
   for study, label in STUDY_LABELS.items():
