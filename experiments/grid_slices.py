@@ -18,14 +18,12 @@ import csv
 import dataclasses
 import gzip
 import io
-import json
-import math
 import os
 from typing import Any, Sequence
 
 import numpy as np
 
-from experiments.sweep_results import read_json
+from experiments.sweep_results import read_json, same_value
 from focops_jax import metadata, outputs, sweep_files
 
 
@@ -39,23 +37,13 @@ class GridSlice:
     return ", ".join(f"{k}={v:g}" for k, v in self.point.items())
 
 
-def _jsonable(doc: Any) -> Any:
-  from focops_jax import checkpoint
-
-  return json.loads(json.dumps(checkpoint.jsonable(doc)))
-
-
-def _same(a: float, b: float) -> bool:
-  return a == b or (math.isinf(a) and math.isinf(b) and (a > 0) == (b > 0))
-
-
 def find_grid(root: str, config: Any, seeds: Sequence[int], identity: dict[str, Any]) -> GridSlice | None:
   """The first finished grid under `root`/sweeps (by folder name) whose runs at `config`'s values of its axes
   are the sweep of `identity` (`sweep_identity(config, {}, seeds)`, as JSON) and whose policies of those runs
   are kept; None if there is none. A grid whose own recorded identity no longer matches the code's (another
   physics model since, say) does not count."""
   from focops_jax import checkpoint, grid, saved_policy
-  from focops_jax.sweep import sweep_identity
+  from focops_jax.sweep import recorded_sweep_identity
 
   sweeps = os.path.join(root, "sweeps")
   if not os.path.isdir(sweeps):
@@ -72,7 +60,7 @@ def find_grid(root: str, config: Any, seeds: Sequence[int], identity: dict[str, 
       continue
     point = {k: float(getattr(config, k)) for k in axes}
     grid_seeds = [int(s) for s in manifest["seeds"]]
-    if not all(any(_same(point[k], v) for v in values) for k, values in axes.items()) or \
+    if not all(any(same_value(point[k], v) for v in values) for k, values in axes.items()) or \
         not set(seeds) <= set(grid_seeds):
       continue
     try:
@@ -80,30 +68,24 @@ def find_grid(root: str, config: Any, seeds: Sequence[int], identity: dict[str, 
       at_point = base.replace(**point)
     except (TypeError, ValueError):
       continue
-    if not checkpoint.same_identity(manifest["identity"], _jsonable(sweep_identity(base, axes, grid_seeds))):
+    if not checkpoint.same_identity(manifest["identity"], recorded_sweep_identity(base, axes, grid_seeds)):
       continue  # the grid is of another model or identity than today's code gives its config
-    if not checkpoint.same_identity(_jsonable(sweep_identity(at_point, {}, seeds)), identity):
+    if not checkpoint.same_identity(recorded_sweep_identity(at_point, {}, seeds), identity):
       continue
     points = grid.cartesian(axes, grid_seeds)  # the grid's run order, as its policies files stack them
     by_seed = {int(p["seed"]): run for run, p in enumerate(points)
-               if all(_same(float(p[k]), point[k]) for k in axes)}
+               if all(same_value(float(p[k]), point[k]) for k in axes)}
     runs = tuple(by_seed[int(s)] for s in seeds)
     per_group = int(manifest["runs_per_group"])
-    if all(os.path.exists(_policies_file(folder, run // per_group)) for run in runs):
+    if all(os.path.exists(saved_policy.group_file(folder, run, per_group)) for run in runs):
       return GridSlice(folder, point, runs)
   return None
-
-
-def _policies_file(folder: str, group: int) -> str:
-  from focops_jax.saved_policy import POLICIES_DIR, group_key
-
-  return os.path.join(folder, POLICIES_DIR, f"{group_key(group)}.npz")
 
 
 def write_slice(source: GridSlice, folder: str, config: Any, seeds: Sequence[int], identity: dict[str, Any]) -> None:
   """Write the sweep of `config` over `seeds` into `folder` from `source`'s runs; sweep.json last (a
   finished sweep's mark), so a crash part way leaves a folder the next attempt writes again."""
-  from focops_jax import envs
+  from focops_jax import envs, saved_policy
   from focops_jax.config import TRACED_FIELDS
 
   grid_manifest = read_json(os.path.join(source.folder, "sweep.json"))
@@ -142,12 +124,12 @@ def write_slice(source: GridSlice, folder: str, config: Any, seeds: Sequence[int
   per_group = int(grid_manifest["runs_per_group"])
   stacked: dict[str, list[np.ndarray]] = {}
   for run in source.runs:
-    with np.load(_policies_file(source.folder, run // per_group)) as npz:
+    with np.load(saved_policy.group_file(source.folder, run, per_group)) as npz:
       for name in npz.files:
         stacked.setdefault(name, []).append(np.asarray(npz[name][run % per_group]))
   policies = io.BytesIO()
   np.savez(policies, **{name: np.stack(values) for name, values in stacked.items()})
-  metadata.write_atomic(_policies_file(folder, 0), policies.getvalue())
+  metadata.write_atomic(saved_policy.group_file(folder, 0, len(source.runs)), policies.getvalue())
 
   grid_runs = int(grid_manifest["num_runs"])
   outputs.write_json(os.path.join(folder, "sweep.json"), {

@@ -72,14 +72,13 @@ def sweep_wall_s(manifest: dict[str, Any]) -> tuple[float, bool]:
   return float(manifest.get("wall_s", math.nan)), manifest.get("resumed_from_step") is None
 
 
-def _manifest(folder: str) -> dict[str, Any]:
-  with open(os.path.join(folder, "sweep.json")) as f:
-    return json.load(f)
-
-
 def read_folder(folder: str, root: str) -> list[Entry]:
-  """The entries of one sweep folder (one per grid point); a run that did not finish fails loudly."""
-  manifest = _manifest(folder)
+  """The entries of one sweep folder (one per grid point); a run that did not finish fails loudly. A sweep
+  read out of a grid (experiments/grid_slices.py) has none: its runs are the grid's entry at that point."""
+  with open(os.path.join(folder, "sweep.json")) as f:
+    manifest = json.load(f)
+  if "derived_from" in manifest:
+    return []
   config = manifest["config"]
   discounted = bool(envs.make_env(config["env"], cost_mode=config.get("cost_mode", "paper"))
                    .threshold_is_discounted)  # the threshold's unit
@@ -124,12 +123,10 @@ def setup_label(config: dict[str, Any], profile: dict[str, Any] | None = None) -
 
 def collect(root: str) -> list[Entry]:
   """Every sweep folder under `root` (a folder with sweep.json and summary.csv), sorted by task, algorithm
-  (ALGORITHM_ORDER) and folder; a sweep read out of a grid (experiments/grid_slices.py) is left out: its
-  runs are the grid's entry at that point."""
+  (ALGORITHM_ORDER) and folder."""
   folders = sorted(dirpath for dirpath, _, files in os.walk(root) if {"sweep.json", "summary.csv"} <= set(files))
   if not folders:
     raise ValueError(f"no sweep folders (sweep.json + summary.csv) under {root}")
-  folders = [folder for folder in folders if "derived_from" not in _manifest(folder)]
   entries = [entry for folder in folders for entry in read_folder(folder, root)]
   rank = {name: i for i, name in enumerate(ALGORITHM_ORDER)}
   return sorted(entries, key=lambda e: (e.task, rank.get(e.algo, len(rank)), e.folder, e.point))

@@ -11,7 +11,6 @@ experiments/paper.py (`focops paper STUDY`); the builders are experiments/tables
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import os
 from typing import Any, Callable, Sequence
@@ -80,7 +79,7 @@ def run_specs(specs: Sequence[SweepSpec], root: str, scale: Scale, log: Callable
               study: str = "run_specs", program: str = "python -m experiments.paper") -> None:
   """Each spec's sweep: skipped if finished with the same identity, resumed if checkpointed, else run.
   `program` is the command recorded in each sweep's provenance.json (with `study` after it)."""
-  from focops_jax.sweep import run_sweep, sweep_identity
+  from focops_jax.sweep import recorded_sweep_identity, run_sweep
   from focops_jax import checkpoint, multihost, provenance
 
   writer = multihost.is_writer()  # in a job of several processes (docs/multihost.md) process 0 alone writes
@@ -91,7 +90,7 @@ def run_specs(specs: Sequence[SweepSpec], root: str, scale: Scale, log: Callable
     axes = {name: values for name, values in spec.axes}
     seeds = tuple(range(scale.seeds))
     folder = spec.folder(root)
-    identity = json.loads(json.dumps(checkpoint.jsonable(sweep_identity(config, axes, seeds))))
+    identity = recorded_sweep_identity(config, axes, seeds)
     done_file = os.path.join(folder, "sweep.json")
 
     def state() -> str:

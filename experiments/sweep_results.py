@@ -50,10 +50,10 @@ class SweepRuns:
   def select(self, **point) -> np.ndarray:
     """Indices of the runs whose grid point has these values."""
     return np.array([i for i, p in enumerate(self.points)
-                     if all(_same(p.get(k), v) for k, v in point.items())], dtype=int)
+                     if all(same_value(p.get(k), v) for k, v in point.items())], dtype=int)
 
 
-def _same(a: Any, b: Any) -> bool:
+def same_value(a: Any, b: Any) -> bool:
   return a is not None and (a == b or (math.isinf(a) and math.isinf(b) and a > 0 and b > 0))
 
 

@@ -174,7 +174,7 @@ def load_run_policy(out_dir: str, run: int) -> dict[str, Any]:
   ({"policy": params, "obs_mean", "obs_std"}, NumPy), e.g. for `focops_jax.evaluate`."""
   with open(os.path.join(out_dir, SWEEP_FILE)) as f:
     runs_per_group = int(json.load(f)["runs_per_group"])
-  with np.load(_group_file(out_dir, run, runs_per_group)) as npz:
+  with np.load(group_file(out_dir, run, runs_per_group)) as npz:
     flat = {name: np.asarray(npz[name][run % runs_per_group]) for name in npz.files}
   policy = {name[len("policy/"):]: value for name, value in flat.items() if name.startswith("policy/")}
   return {"policy": unflatten_params(policy), "obs_mean": flat["obs_mean"], "obs_std": flat["obs_std"]}
@@ -185,7 +185,7 @@ def group_key(group: int) -> str:
   return f"group_{group:03d}"
 
 
-def _group_file(out_dir: str, run: int, runs_per_group: int) -> str:
+def group_file(out_dir: str, run: int, runs_per_group: int) -> str:
   return os.path.join(out_dir, POLICIES_DIR, f"{group_key(run // runs_per_group)}.npz")
 
 
@@ -207,18 +207,18 @@ def _load_sweep_run(folder: str, run: int | None, flag: str) -> SavedPolicy:
                      f"{len(points) - 1}; the `run` column of its summary.csv)")
   if not 0 <= run < len(points):
     raise ValueError(f"--run: the sweep in {folder} has runs 0 to {len(points) - 1}, not {run}")
-  group_file = _group_file(folder, run, int(manifest["runs_per_group"]))
-  if not os.path.exists(group_file):
-    raise ValueError(f"--run {run}: {group_file} is missing (the sweep's final policies were not kept here)")
+  policies_file = group_file(folder, run, int(manifest["runs_per_group"]))
+  if not os.path.exists(policies_file):
+    raise ValueError(f"--run {run}: {policies_file} is missing (the sweep's final policies were not kept here)")
   try:
     arrays = load_run_policy(folder, run)
   except (OSError, ValueError, KeyError, IndexError) as error:
-    raise ValueError(f"{group_file}: run {run} cannot be read ({type(error).__name__}: {error})") from None
+    raise ValueError(f"{policies_file}: run {run} cannot be read ({type(error).__name__}: {error})") from None
   try:
     config = base.replace(**points[run])
   except (TypeError, ValueError) as error:
     raise ValueError(f"{path}: run {run}'s settings {points[run]} are not a valid config here: {error}") from None
-  return SavedPolicy(config=config, arrays=arrays, run_dir=folder, source=group_file, kind="sweep_run", run=run)
+  return SavedPolicy(config=config, arrays=arrays, run_dir=folder, source=policies_file, kind="sweep_run", run=run)
 
 
 def load_saved_policy(path: str, flag: str = "RUN", run: int | None = None) -> SavedPolicy:

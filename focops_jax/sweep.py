@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import json
 import math
 import os
 from typing import Any, Callable, Mapping, Sequence
@@ -73,6 +74,12 @@ def sweep_identity(config: TrainConfig, axes: Mapping[str, Sequence[float]], see
 
   return {"kind": "sweep", "config": identity_fields(config), "axes": {k: [float(v) for v in vs] for k, vs in axes.items()},
           "seeds": [int(s) for s in seeds], **outputs.physics_model_identity(config)}
+
+
+def recorded_sweep_identity(config: TrainConfig, axes: Mapping[str, Sequence[float]],
+                            seeds: Sequence[int]) -> dict[str, Any]:
+  """`sweep_identity` as a sweep.json records it (through JSON: tuples become lists), to compare with one."""
+  return json.loads(json.dumps(checkpoint.jsonable(sweep_identity(config, axes, seeds))))
 
 
 def point_label(point: Mapping[str, Any]) -> str:

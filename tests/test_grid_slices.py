@@ -13,9 +13,8 @@ import pytest
 from experiments import grid_slices, overview
 from experiments.studies import Scale, SweepSpec, run_specs, study_config
 from experiments.sweep_results import read_sweep
-from focops_jax import checkpoint
 from focops_jax.saved_policy import load_run_policy
-from focops_jax.sweep import sweep_identity
+from focops_jax.sweep import recorded_sweep_identity
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 GRID = os.path.join(REPO, "results", "nvidia-h200-fast", "sweeps", "hopper-speed-focops-lam")
@@ -42,7 +41,7 @@ def root(tmp_path, monkeypatch):
 
 
 def _identity(config, seeds):
-  return json.loads(json.dumps(checkpoint.jsonable(sweep_identity(config, {}, seeds))))
+  return recorded_sweep_identity(config, {}, seeds)
 
 
 def _summary(folder):
