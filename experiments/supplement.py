@@ -169,6 +169,33 @@ def _headline_rows(cells: Sequence[Cell]) -> list[str]:
   return lines
 
 
+def _table4_rows(cells: Sequence[Cell]) -> list[str]:
+  """Table 4's rows of every done task, ours [95% interval] (paper's mean ± half-width), with the sim-to-sim
+  difference where the table was built with --gymnasium."""
+  from experiments import paper_values
+
+  lines = []
+  for cell in cells:
+    if cell.study != "table4" or cell.status != "done":
+      continue
+    rows = {row["algo"]: row for row in read_json(os.path.join(cell.root, "table4.json"))["rows"]
+            if row["env"] == cell.task}
+    paper = paper_values.TABLE4.get(cell.task, {})
+    for i, algo in enumerate(studies.CONSTRAINED_ALGOS):
+      row = rows.get(algo, {})
+      label = f"{cell.task} ({row['threshold']:.2f})" if i == 0 and "threshold" in row else ""
+      values = []
+      for quantity in ("reward", "cost"):
+        theirs = paper.get(quantity, {}).get(algo)
+        ours = (f"{row[quantity][0]:.1f} [{row[quantity][1]:.1f}, {row[quantity][2]:.1f}]" if quantity in row
+                else "not run" if not row else "no feasible seed" if quantity == "reward" else "—")
+        values.append(ours + (f" ({theirs[0]:g} ± {theirs[1]:g})" if theirs else ""))
+      diff = (row.get("gymnasium") or {}).get("minus_mjx")
+      sim = f"{diff['reward']['mean']:+.2f} / {diff['cost']['mean']:+.2f}" if diff else "not played"
+      lines.append(f"| {label} | {studies.ALGO_LABELS[algo]} | {values[0]} | {values[1]} | {sim} | {cell.where} |")
+  return lines
+
+
 def markdown(cells: Sequence[Cell]) -> str:
   by_key = {(c.study, c.task): c for c in cells}
   lines = [f"The supplement at the paper's protocol ({PROTOCOL_SEEDS} seeds × 10⁶ samples a run, the whole grid): "
@@ -189,6 +216,14 @@ def markdown(cells: Sequence[Cell]) -> str:
   lines += ["", f"Done: {len(done)} of {len(cells)} cells; their sweeps' wall time: "
             + ("; ".join(f"{wall:,.0f} s on {device}" for device, wall in sorted(per_device.items())) or "none")
             + "."]
+  table4 = _table4_rows(cells)
+  if table4:
+    lines += ["", "Table 4, done cells: each algorithm's best feasible seed (the paper's rule), 10 unseen seeds × 10 "
+              "episodes, mean [bootstrap 95% interval] (the paper's, v3 tasks, in brackets: its bootstrap mean ± "
+              "the 95% interval's half-width); sim-to-sim: the same episodes in Gymnasium's CPU MuJoCo (the model as "
+              "shipped) minus MJX, mean paired difference:", "",
+              "| task (b) | algorithm | return | cost | Gymnasium − MJX: return / cost | card, physics |",
+              "|---|---|---|---|---|---|", *table4]
   headline = _headline_rows(cells)
   if headline:
     lines += ["", "Tables 5–8 at Table 3's setting, done cells: return / cost over unconstrained PPO's, seed means "

@@ -77,3 +77,26 @@ def test_the_best_root_wins_and_the_readme_block_is_replaced(tmp_path):
   assert json.load(open(results / "supplement.json"))["protocol"] == {"seeds": 10, "samples": 1_000_000}
   with pytest.raises(SystemExit):
     supplement.main([str(tmp_path / "nowhere")])
+
+
+def test_a_done_table4_cell_puts_its_rows_beside_the_papers(tmp_path):
+  root = tmp_path / "results" / "gpu"
+  for algo in ("ppo_lagrangian", "trpo_lagrangian", "cpo", "focops"):  # Table 4 reads Figure 1's four sweeps
+    shutil.copytree(os.path.join(RESULTS, "nvidia-h100-fast", "sweeps", PPO),
+                    root / "sweeps" / f"hopper-speed-{algo}-default")
+  assert _cell(tmp_path / "results", "table4").status == "missing"  # no table4.json built yet
+  assert "Table 4, done cells" not in supplement.markdown(supplement.survey(str(tmp_path / "results")))
+  rows = [{"env": "hopper-speed", "algo": "ppo_lagrangian", "threshold": 82.75, "feasible_seeds": 0},
+          {"env": "hopper-speed", "algo": "focops", "threshold": 82.75, "feasible_seeds": 4,
+           "reward": [2291.9, 2282.1, 2301.8], "cost": [87.3, 87.2, 87.4],
+           "gymnasium": {"minus_mjx": {"reward": {"mean": -3.9}, "cost": {"mean": -0.02}}}}]
+  json.dump({"rows": rows}, open(root / "table4.json", "w"))
+  assert _cell(tmp_path / "results", "table4").status == "done"
+  text = supplement.markdown(supplement.survey(str(tmp_path / "results")))
+  lines = [line for line in text.splitlines() if "| PPO-L |" in line or "| FOCOPS |" in line
+           or "| TRPO-L |" in line]
+  assert lines[0] == ("| hopper-speed (82.75) | PPO-L | no feasible seed (2084.9 ± 39.69) | — (83.43 ± 0.41) "
+                      "| not played | H200, fast |")
+  assert lines[1].startswith("|  | TRPO-L | not run (2108.8 ± 24.8) |")  # no row for it in the table
+  assert lines[-1] == ("|  | FOCOPS | 2291.9 [2282.1, 2301.8] (2446.2 ± 9) | 87.3 [87.2, 87.4] (81.26 ± 0.88) "
+                       "| -3.90 / -0.02 | H200, fast |")
