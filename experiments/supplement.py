@@ -61,6 +61,7 @@ class Cell:
   seeds: int = 0
   sweeps: tuple[str, ...] = ()
   sweep_walls: tuple[float, ...] = ()  # per sweep, every segment of a resumed one
+  sweep_devices: tuple[str, ...] = ()  # per sweep, the device it ran on
 
   @property
   def wall_s(self) -> float:
@@ -81,6 +82,9 @@ class Cell:
 
 
 def _short_device(name: str) -> str:
+  """"NVIDIA H100 80GB HBM3" -> "H100"; a cell whose sweeps ran on several devices names each ("CPU + H200")."""
+  if " + " in name:
+    return " + ".join(dict.fromkeys(_short_device(part) for part in name.split(" + ")))
   for card in ("H100", "H200", "A100"):
     if card in name:
       return card
@@ -123,7 +127,8 @@ def _cell_in(root: str, study: str, task: str) -> Cell | None:
   walls = tuple(float(m.get("wall_s_all_segments", m.get("wall_s", 0.0))) for m in manifests)
   return Cell(study, task, status, root, " + ".join(devices), "/".join(physics),
               min(len(m.get("seeds", ())) for m in manifests),
-              tuple(os.path.relpath(spec.folder(root), os.path.dirname(root)) for spec in specs), walls)
+              tuple(os.path.relpath(spec.folder(root), os.path.dirname(root)) for spec in specs), walls,
+              tuple(m["device"] for m in manifests))
 
 
 RANK = {"done": 0, "partial": 1, "superseded": 2}
@@ -209,8 +214,9 @@ def markdown(cells: Sequence[Cell]) -> str:
     lines.append(f"| {label} | " + " | ".join(by_key[(study, t)].text() if t in tasks else "n/a" for t in TASKS)
                  + " |")
   done = [c for c in cells if c.status == "done"]
-  walls = {(sweep, c.device): wall for c in done for sweep, wall in zip(c.sweeps, c.sweep_walls)}  # Table 4
-  per_device: dict[str, float] = {}                                  # and Figure 1 share their sweeps
+  walls = {(sweep, device): wall for c in done  # Table 4 and Figure 1 share their sweeps
+           for sweep, wall, device in zip(c.sweeps, c.sweep_walls, c.sweep_devices)}
+  per_device: dict[str, float] = {}
   for (_, device), wall in walls.items():
     per_device[device] = per_device.get(device, 0.0) + wall
   lines += ["", f"Done: {len(done)} of {len(cells)} cells; their sweeps' wall time: "

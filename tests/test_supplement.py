@@ -85,6 +85,7 @@ def test_a_done_table4_cell_puts_its_rows_beside_the_papers(tmp_path):
     shutil.copytree(os.path.join(RESULTS, "nvidia-h100-fast", "sweeps", PPO),
                     root / "sweeps" / f"hopper-speed-{algo}-default")
   assert _cell(tmp_path / "results", "table4").status == "missing"  # no table4.json built yet
+  _edit(root / "sweeps" / "hopper-speed-cpo-default", device="CPU AMD EPYC (2 cores)")  # a cell over two devices
   assert "Table 4, done cells" not in supplement.markdown(supplement.survey(str(tmp_path / "results")))
   rows = [{"env": "hopper-speed", "algo": "ppo_lagrangian", "threshold": 82.75, "feasible_seeds": 0},
           {"env": "hopper-speed", "algo": "focops", "threshold": 82.75, "feasible_seeds": 4,
@@ -96,7 +97,9 @@ def test_a_done_table4_cell_puts_its_rows_beside_the_papers(tmp_path):
   lines = [line for line in text.splitlines() if "| PPO-L |" in line or "| FOCOPS |" in line
            or "| TRPO-L |" in line]
   assert lines[0] == ("| hopper-speed (82.75) | PPO-L | no feasible seed (2084.9 ± 39.69) | — (83.43 ± 0.41) "
-                      "| not played | H200, fast |")
+                      "| not played | CPU + H200, fast |")
   assert lines[1].startswith("|  | TRPO-L | not run (2108.8 ± 24.8) |")  # no row for it in the table
   assert lines[-1] == ("|  | FOCOPS | 2291.9 [2282.1, 2301.8] (2446.2 ± 9) | 87.3 [87.2, 87.4] (81.26 ± 0.88) "
-                       "| -3.90 / -0.02 | H200, fast |")
+                       "| -3.90 / -0.02 | CPU + H200, fast |")
+  cpo = _cell(tmp_path / "results", "table4").sweep_walls[2]  # each sweep's wall time under its own device
+  assert f"{cpo:,.0f} s on CPU AMD EPYC (2 cores)" in text
