@@ -56,7 +56,6 @@ class Cell:
   task: str
   status: str            # "done", "partial" (a smaller protocol), "superseded" (physics changed since), "missing"
   root: str | None = None
-  device: str = ""
   physics: str = ""
   seeds: int = 0
   sweeps: tuple[str, ...] = ()
@@ -68,8 +67,17 @@ class Cell:
     return sum(self.sweep_walls)
 
   @property
+  def devices(self) -> list[str]:
+    return sorted(set(self.sweep_devices))
+
+  @property
+  def device(self) -> str:
+    return " + ".join(self.devices)
+
+  @property
   def where(self) -> str:
-    return f"{_short_device(self.device)}, {self.physics}"
+    """E.g. "H100, fast"; a cell whose sweeps ran on several devices names each ("CPU + H200, fast")."""
+    return f"{' + '.join(dict.fromkeys(_short_device(name) for name in self.devices))}, {self.physics}"
 
   def text(self) -> str:
     if self.status == "missing":
@@ -82,9 +90,7 @@ class Cell:
 
 
 def _short_device(name: str) -> str:
-  """"NVIDIA H100 80GB HBM3" -> "H100"; a cell whose sweeps ran on several devices names each ("CPU + H200")."""
-  if " + " in name:
-    return " + ".join(dict.fromkeys(_short_device(part) for part in name.split(" + ")))
+  """"NVIDIA H100 80GB HBM3" -> "H100", "CPU AMD EPYC (2 cores)" -> "CPU"."""
   for card in ("H100", "H200", "A100"):
     if card in name:
       return card
@@ -123,9 +129,8 @@ def _cell_in(root: str, study: str, task: str) -> Cell | None:
   current = all(_physics_current(m) for m in manifests)
   status = "superseded" if not current else "done" if full else "partial"
   physics = sorted({(m.get("physics_profile") or {}).get("name", "gym") for m in manifests})
-  devices = sorted({m["device"] for m in manifests})
   walls = tuple(float(m.get("wall_s_all_segments", m.get("wall_s", 0.0))) for m in manifests)
-  return Cell(study, task, status, root, " + ".join(devices), "/".join(physics),
+  return Cell(study, task, status, root, "/".join(physics),
               min(len(m.get("seeds", ())) for m in manifests),
               tuple(os.path.relpath(spec.folder(root), os.path.dirname(root)) for spec in specs), walls,
               tuple(m["device"] for m in manifests))
@@ -188,7 +193,7 @@ def _table4_rows(cells: Sequence[Cell]) -> list[str]:
     paper = paper_values.TABLE4.get(cell.task, {})
     for i, algo in enumerate(studies.CONSTRAINED_ALGOS):
       row = rows.get(algo, {})
-      label = f"{cell.task} ({row['threshold']:.2f})" if i == 0 and "threshold" in row else ""
+      label = f"{cell.task} ({row['threshold']:.2f})" if i == 0 and row.get("threshold") is not None else ""
       values = []
       for quantity in ("reward", "cost"):
         theirs = paper.get(quantity, {}).get(algo)
@@ -260,7 +265,7 @@ def build(results_dir: str) -> str:
       metadata.write_atomic(readme, with_readme_block(current, text))
   outputs.write_json(os.path.join(results_dir, "supplement.json"),
                      {"protocol": {"seeds": PROTOCOL_SEEDS, "samples": PROTOCOL_SAMPLES},
-                      "cells": [{**dataclasses.asdict(c), "wall_s": c.wall_s} for c in cells]})
+                      "cells": [{**dataclasses.asdict(c), "device": c.device, "wall_s": c.wall_s} for c in cells]})
   return text
 
 
