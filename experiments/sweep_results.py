@@ -54,7 +54,14 @@ class SweepRuns:
 
 
 def same_value(a: Any, b: Any) -> bool:
-  return a is not None and (a == b or (math.isinf(a) and math.isinf(b) and a > 0 and b > 0))
+  """Whether two values of a hyperparameter are the same point. A run traces its hyperparameters as float32, so
+  results.csv records float32(b) for an axis value b (a threshold of thresholds.json, say): equal to float32
+  precision, not exactly."""
+  if a is None:
+    return False
+  if math.isinf(a) or math.isinf(b):
+    return a == b
+  return math.isclose(a, b, rel_tol=1e-6, abs_tol=1e-12)
 
 
 def read_sweep(folder: str) -> SweepRuns:

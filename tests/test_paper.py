@@ -1,7 +1,9 @@
 """The paper's study commands end to end on the cheap probe task: sweeps run (and are read back, not rerun),
 the App. E thresholds, Figure 1/3 curves, Table 4's seed choice and evaluation, and a Table 5 layout."""
 
+import csv
 import json
+import math
 import os
 import shutil
 
@@ -128,6 +130,12 @@ def test_figure3_uses_the_thresholds_of_its_root(root):
   runs = sweep_results.read_sweep(studies.figure3_specs(["probe-speed"], root)[0].folder(root))
   assert sorted({p["cost_threshold"] for p in runs.points}) == pytest.approx(sorted(thresholds))
   assert os.path.exists(os.path.join(root, "figure3.png"))
+  # Each threshold's curve is drawn from its runs: results.csv records float32(b), not the float64 b of
+  # thresholds.json, and a figure built on exact equality would have empty lines.
+  rows = list(csv.DictReader(open(os.path.join(root, "figure3.csv"))))
+  for b in thresholds:
+    returns = [r["return_mean"] for r in rows if float(r["threshold"]) == pytest.approx(b, rel=1e-5)]
+    assert returns and returns[-1] and math.isfinite(float(returns[-1]))  # empty until an episode ends
 
 
 def test_table5_is_normalised_by_unconstrained_ppo(root):
