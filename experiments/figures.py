@@ -56,26 +56,38 @@ def _write_curves(root: str, name: str, envs: Sequence[str], series: dict) -> No
   writer = csv.writer(buffer)
   writer.writerow(["env", "line", "samples", "return_mean", "return_low", "return_high", "cost_mean", "cost_low",
                    "cost_high", "threshold"])
+  colors = series_colors(series)
   fig, axes = plt.subplots(2, len(envs), figsize=(3.2 * len(envs), 5.6), squeeze=False)
   for column, env in enumerate(envs):
     for (series_env, label), (samples, ret, cost, b) in series.items():
       if series_env != env:
         continue
+      color = colors[(series_env, label)]
       for row, band in ((0, ret), (1, cost)):
-        line, = axes[row, column].plot(samples, band[:, 0], label=label, linewidth=1.2)
-        axes[row, column].fill_between(samples, band[:, 1], band[:, 2], alpha=0.2, color=line.get_color())
-      axes[1, column].axhline(b, color=line.get_color() if name == "figure3" else "black", linestyle="--",
-                              linewidth=0.8)
+        axes[row, column].plot(samples, band[:, 0], label=label, linewidth=1.2, color=color)
+        axes[row, column].fill_between(samples, band[:, 1], band[:, 2], alpha=0.2, color=color)
+      axes[1, column].axhline(b, color=color if name == "figure3" else "black", linestyle="--", linewidth=0.8)
       for i, s in enumerate(samples):
         writer.writerow([env, label, int(s), *map(_fmt, ret[i]), *map(_fmt, cost[i]), _fmt(b)])
     axes[0, column].set_title(env)
     axes[1, column].set_xlabel("samples")
+    if axes[0, column].lines:  # each panel its own legend: a task may lack an algorithm, and Figure 3's b differ
+      axes[0, column].legend(fontsize=7)
   axes[0, 0].set_ylabel("return (last 100 episodes)")
   axes[1, 0].set_ylabel("cost (last 100 episodes)")
-  axes[0, -1].legend(fontsize=7)
   fig.tight_layout()
   save_figure(fig, os.path.join(root, f"{name}.png"), dpi=120)
   metadata.write_atomic(os.path.join(root, f"{name}.csv"), buffer.getvalue())
+
+
+def series_colors(series: dict) -> dict:
+  """One colour per line across every panel, keyed by the label without its parenthesised value ("FOCOPS",
+  "b = 25%" of "b = 25% (41.6)"), in order of first appearance: a task that lacks an algorithm must not shift
+  the colours of the others."""
+  order: dict[str, str] = {}
+  for _, label in series:
+    order.setdefault(label.split(" (")[0], f"C{len(order) % 10}")
+  return {(env, label): order[label.split(" (")[0]] for env, label in series}
 
 
 def _fmt(value: Any) -> str:
