@@ -16,6 +16,19 @@ from focops_jax.plotting import save_figure
 from focops_jax.thresholds import THRESHOLD_FRACTIONS
 
 
+def with_drawn_tasks(root: str, name: str, envs: Sequence[str]) -> list[str]:
+  """The tasks `<root>/<name>.csv` already draws, in its order, then those of `envs` it lacks: a figure rebuilt
+  for one task (--keep-other-tasks) keeps the other panels, redrawn from their sweeps."""
+  drawn: list[str] = []
+  path = os.path.join(root, f"{name}.csv")
+  if os.path.exists(path):
+    with open(path, newline="") as f:
+      for row in csv.DictReader(f):
+        if row["env"] not in drawn:
+          drawn.append(row["env"])
+  return drawn + [env for env in envs if env not in drawn]
+
+
 def build_figure1(root: str, envs: Sequence[str], name: str = "figure1") -> None:
   """Learning curves per task: bootstrap mean and 95% band over seeds of the last-100-episode return and
   cost, per algorithm, threshold drawn; CSV of the same numbers. An algorithm with no finished sweep in
@@ -37,6 +50,8 @@ def build_figure1(root: str, envs: Sequence[str], name: str = "figure1") -> None
 def build_figure3(root: str, envs: Sequence[str]) -> None:
   series = {}
   for spec in figure3_specs(envs, root):
+    if not spec.finished(root):
+      raise ValueError(f"no finished sweep {spec.folder(root)}: nothing to draw Figure 3's {spec.env} from")
     runs = read_sweep(spec.folder(root))
     for fraction, b in zip(THRESHOLD_FRACTIONS, dict(spec.axes)["cost_threshold"]):
       chosen = runs.select(cost_threshold=b)

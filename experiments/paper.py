@@ -29,7 +29,7 @@ import sys
 from typing import Any, Sequence
 
 from envs_mjx.physics import PHYSICS
-from experiments.figures import build_figure1, build_figure3
+from experiments.figures import build_figure1, build_figure3, with_drawn_tasks
 from experiments.studies import (CIRCLE_TASKS, SENSITIVITY, SPEED_TASKS, STUDIES, Scale, figure1_specs,
                                  figure3_specs, run_specs, sensitivity_specs, study_config, thresholds_specs)
 from experiments.tables import build_sensitivity, build_table4, build_thresholds
@@ -76,7 +76,8 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
                            "(by default they are read out of it: experiments/grid_slices.py)")
   parser.add_argument("--keep-other-tasks", action="store_true",
                       help="table4: keep the rows table4.json has for tasks not in --envs (checked against their "
-                           "sweeps) and evaluate only --envs")
+                           "sweeps) and evaluate only --envs; figure1/figure3: keep the panels of the tasks the "
+                           "figure already draws, redrawn from their sweeps")
   parser.add_argument("--gymnasium", action="store_true",
                       help="table4: also play each chosen policy's episodes in Gymnasium's CPU MuJoCo (the model "
                            "as shipped, same starts): the sim-to-sim table of docs/evaluation.md")
@@ -86,8 +87,8 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
   parser.add_argument("--num-processes", type=int, default=None, help="processes in the job")
   parser.add_argument("--process-id", type=int, default=None, help="this process's index; 0 writes the files")
   args = parser.parse_args(argv)
-  if args.keep_other_tasks and args.study != "table4":
-    parser.error("--keep-other-tasks applies to table4 only")
+  if args.keep_other_tasks and args.study not in ("table4", "figure1", "figure3"):
+    parser.error("--keep-other-tasks applies to table4, figure1 and figure3 only")
   if args.gymnasium and args.study != "table4":
     parser.error("--gymnasium applies to table4 only")
   file_values: dict[str, Any] = {}
@@ -146,14 +147,13 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
       return 0
   if args.study == "thresholds":
     build_thresholds(args.out, envs, write_registry=args.write_registry)
-  elif args.study in ("figure1",):
+  elif args.study in ("figure1", "figure3"):
+    drawn = with_drawn_tasks(args.out, args.study, envs) if args.keep_other_tasks else envs
     try:
-      build_figure1(args.out, envs)
+      (build_figure1 if args.study == "figure1" else build_figure3)(args.out, drawn)
     except ValueError as error:
-      print(f"{_name(prog)} figure1: error: {error}", file=sys.stderr)
+      print(f"{_name(prog)} {args.study}: error: {error}", file=sys.stderr)
       return 2
-  elif args.study == "figure3":
-    build_figure3(args.out, envs)
   elif args.study == "table4":
     try:
       build_table4(args.out, envs, keep_other_tasks=args.keep_other_tasks, gymnasium=args.gymnasium)

@@ -17,3 +17,13 @@ def test_figure3_colours_a_threshold_fraction_alike_across_tasks_whose_b_differ(
   colors = series_colors(series)
   assert colors[("swimmer-speed", "b = 25% (10.5)")] == colors[("hopper-speed", "b = 25% (41.6)")]
   assert colors[("swimmer-speed", "b = 50% (21.0)")] != colors[("swimmer-speed", "b = 25% (10.5)")]
+
+
+def test_a_figure_rebuilt_for_one_task_keeps_the_tasks_it_draws_in_their_order(tmp_path):
+  from experiments.figures import with_drawn_tasks
+
+  assert with_drawn_tasks(str(tmp_path), "figure1", ["ant-speed"]) == ["ant-speed"]  # no figure yet
+  (tmp_path / "figure1.csv").write_text("env,line,samples\nhopper-speed,CPO,2048\nhopper-speed,FOCOPS,2048\n"
+                                        "swimmer-speed,CPO,2048\n")
+  assert with_drawn_tasks(str(tmp_path), "figure1", ["ant-speed"]) == ["hopper-speed", "swimmer-speed", "ant-speed"]
+  assert with_drawn_tasks(str(tmp_path), "figure1", ["hopper-speed"]) == ["hopper-speed", "swimmer-speed"]

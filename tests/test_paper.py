@@ -173,7 +173,12 @@ def test_a_ratio_of_seed_means_resamples_each_side_and_ignores_seeds_without_an_
 def test_an_unknown_study_input_fails_with_a_message(tmp_path, capsys):
   with pytest.raises(SystemExit):
     paper.main(["figure1", "--seeds", "0"])
-  assert paper.main(["figure3", "--out", str(tmp_path), "--envs", "hopper-speed", "--build-only"]) in (0, 2)
+  capsys.readouterr()
+  shutil.copy(os.path.join(os.path.dirname(RESULTS), "nvidia-h200-fast", "thresholds.json"), tmp_path)  # no sweeps
+  assert paper.main(["figure3", "--out", str(tmp_path), "--envs", "hopper-speed", "--build-only"]) == 2
+  assert "hopper-speed-focops-calibrated" in capsys.readouterr().err  # names the sweep it lacks
+  with pytest.raises(SystemExit):
+    paper.main(["table5", "--keep-other-tasks", "--out", str(tmp_path), "--build-only"])
 
 
 @pytest.mark.parametrize("results", [RESULTS, GPU_RESULTS], ids=["cpu-2core", "nvidia-h200"])
