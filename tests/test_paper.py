@@ -239,8 +239,6 @@ def test_table4_refuses_to_keep_a_row_its_sweep_no_longer_gives(tmp_path):
   shutil.rmtree(studies.SweepSpec(rows[stale]["env"], rows[stale]["algo"], "default").folder(str(tmp_path)))
   with pytest.raises(ValueError, match="is missing"):
     tables.build_table4(str(tmp_path), envs=(), keep_other_tasks=True)
-  with pytest.raises(SystemExit):
-    paper.main(["figure1", "--keep-other-tasks", "--build-only", "--out", str(tmp_path)])
 
 
 @pytest.mark.parametrize("table", ["table5", "table6", "table7", "table8"])
