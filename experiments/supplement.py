@@ -7,7 +7,9 @@ Reads every study root under the folder (`<root>/sweeps/*/sweep.json` and the ta
 rerun. A (study, task) cell counts as done when every sweep it needs finished in one root at the paper's
 protocol (10 seeds, 10^6 samples a run, the paper's whole grid) on a model its physics profile still names
 today: a sweep whose recorded `physics_profile` differs from what that profile means in this code (a `fast`
-candidate that later failed the fidelity gate) is "superseded", not done. The README's results section
+candidate that later failed the fidelity gate) is "superseded", not done. A Table 4 cell also needs
+table4.json to hold a row of every algorithm built from its sweep (a "not run" row, or none, means the table
+was built before that sweep finished). The README's results section
 embeds supplement.md (a test keeps both true).
 """
 
@@ -122,7 +124,10 @@ def _cell_in(root: str, study: str, task: str) -> Cell | None:
     return None
   if study == "table4":
     path = os.path.join(root, "table4.json")
-    if not os.path.exists(path) or not any(row.get("env") == task for row in read_json(path)["rows"]):
+    if not os.path.exists(path):
+      return None
+    played = {row["algo"] for row in read_json(path)["rows"] if row.get("env") == task and not row.get("not_run")}
+    if not played >= {spec.algo for spec in specs}:  # the table predates a sweep: rebuild it first
       return None
   manifests = [read_json(os.path.join(spec.folder(root), "sweep.json")) for spec in specs]
   full = all(_full_protocol(study, m) for m in manifests)

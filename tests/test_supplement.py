@@ -92,13 +92,21 @@ def test_a_done_table4_cell_puts_its_rows_beside_the_papers(tmp_path):
            "reward": [2291.9, 2282.1, 2301.8], "cost": [87.3, 87.2, 87.4],
            "gymnasium": {"minus_mjx": {"reward": {"mean": -3.9}, "cost": {"mean": -0.02}}}}]
   json.dump({"rows": rows}, open(root / "table4.json", "w"))
+  assert _cell(tmp_path / "results", "table4").status == "missing"  # no row of TRPO-L or CPO: built before them
+  rows.insert(1, {"env": "hopper-speed", "algo": "trpo_lagrangian", "not_run": True})
+  rows.insert(2, {"env": "hopper-speed", "algo": "cpo", "threshold": 82.75, "feasible_seeds": 2,
+                  "reward": [2120.1, 2119.6, 2120.5], "cost": [81.8, 81.7, 81.8]})
+  json.dump({"rows": rows}, open(root / "table4.json", "w"))
+  assert _cell(tmp_path / "results", "table4").status == "missing"  # TRPO-L's row says its sweep had not run
+  rows[1] = {"env": "hopper-speed", "algo": "trpo_lagrangian", "threshold": 82.75, "feasible_seeds": 0}
+  json.dump({"rows": rows}, open(root / "table4.json", "w"))
   assert _cell(tmp_path / "results", "table4").status == "done"
   text = supplement.markdown(supplement.survey(str(tmp_path / "results")))
   lines = [line for line in text.splitlines() if "| PPO-L |" in line or "| FOCOPS |" in line
            or "| TRPO-L |" in line]
   assert lines[0] == ("| hopper-speed (82.75) | PPO-L | no feasible seed (2084.9 ± 39.69) | — (83.43 ± 0.41) "
                       "| not played | CPU + H200, fast |")
-  assert lines[1].startswith("|  | TRPO-L | not run (2108.8 ± 24.8) |")  # no row for it in the table
+  assert lines[1].startswith("|  | TRPO-L | no feasible seed (2108.8 ± 24.8) |")
   assert lines[-1] == ("|  | FOCOPS | 2291.9 [2282.1, 2301.8] (2446.2 ± 9) | 87.3 [87.2, 87.4] (81.26 ± 0.88) "
                        "| -3.90 / -0.02 | CPU + H200, fast |")
   cpo = _cell(tmp_path / "results", "table4").sweep_walls[2]  # each sweep's wall time under its own device
