@@ -14,9 +14,9 @@
   passed it is `fast`). It exists so the gate's evidence for a rejected or ungated candidate can be rerun
   by a command; a study should use `gym` or `fast`.
 - `candidate2`: a second candidate, on a task whose first one failed the gate (Ant: Euler at half the
-  timestep, twice the substeps; HalfCheetah: 8 line-search steps instead of 4); elsewhere the same as
-  `candidate`. A name is never reused for another model, so the runs a rejected candidate trained stay
-  reproducible.
+  timestep, twice the substeps; HalfCheetah: 8 line-search steps instead of 4; Walker2d: Newton 3 / 8);
+  elsewhere the same as `candidate`. A name is never reused for another model, so the runs a rejected
+  candidate trained stay reproducible.
 
 A profile is data on the task's config class (`TaskConfig.physics_profiles`, built by `task_profiles`);
 `TaskConfig.physics` picks one.

@@ -76,6 +76,8 @@ def test_candidate_is_fast_where_the_gate_passed_and_selectable_where_it_failed(
     assert profiles["candidate2"] == dataclasses.replace(candidate, solver_iterations=3, substeps=2)
   elif task == "halfcheetah-speed":
     assert profiles["candidate2"] == dataclasses.replace(candidate, ls_iterations=8)
+  elif task == "walker2d-speed":
+    assert profiles["candidate2"] == dataclasses.replace(candidate, solver_iterations=3, ls_iterations=8)
   else:
     assert profiles["candidate2"] == candidate
   if task in FAST_IS_GYM:

@@ -43,7 +43,12 @@ from envs_mjx.tasks.planar import FallingPlanarConfig, PlanarConfig, PlanarSpeed
 
 # The `fast` candidate that failed the gate: feet and lower legs meet the floor (torso and thighs never did:
 # the episode ends first), Euler without eulerdamp, Newton 2 / 4 (results/cpu-2core/fidelity/walker2d-speed-candidate.md).
-WALKER2D_FAST_CANDIDATE = fast_profile(("foot_geom", "leg_geom", "foot_left_geom", "leg_left_geom"))
+WALKER2D_FLOOR_GEOMS = ("foot_geom", "leg_geom", "foot_left_geom", "leg_left_geom")
+WALKER2D_FAST_CANDIDATE = fast_profile(WALKER2D_FLOOR_GEOMS)
+# The second candidate: the first with Newton 3 / 8, the iterations that kept halfcheetah's policies trained
+# under today's J_C-hat estimator where 2 did not (benchmarks/results/fidelity-variants-halfcheetah.json).
+# Walker2d's `gym` is RK4, so Euler alone still saves three forward passes in four.
+WALKER2D_FAST_CANDIDATE2 = fast_profile(WALKER2D_FLOOR_GEOMS, solver_iterations=3, ls_iterations=8)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -58,7 +63,8 @@ class Walker2dConfig(FallingPlanarConfig):
   # fast = gym: the candidate below failed the fidelity gate's task test (docs/envs.md): its policies score
   # in Gymnasium what they score on it, but FOCOPS trained on it reached about half the gym-trained return.
   physics_profiles: ClassVar[dict[str, PhysicsProfile]] = task_profiles(
-      PlanarConfig.physics_profiles["gym"], WALKER2D_FAST_CANDIDATE, passed_gate=False)
+      PlanarConfig.physics_profiles["gym"], WALKER2D_FAST_CANDIDATE, passed_gate=False,
+      candidate2=WALKER2D_FAST_CANDIDATE2)
 
   paper_threshold: ClassVar[float] = 81.886
   velocity_limit: ClassVar[float] = 2.3415  # SafetyWalker2dVelocity-v1
