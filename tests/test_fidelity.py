@@ -71,7 +71,9 @@ def test_policies_that_learned_less_fail_the_task_test_though_they_transfer():
     ("nvidia-h200-fast", "halfcheetah-speed", False), ("nvidia-h200-fast", "ant-speed", True),
     ("cpu-2core", "halfcheetah-speed-discounted_steps", False),  # one protocol, today's estimator
     ("cpu-2core", "halfcheetah-speed-discounted_steps-6seeds", False),  # 3 more seeds a side: halfcheetah's fast is gym
-    ("cpu-2core", "halfcheetah-speed-candidate2-discounted_steps", False)])  # Newton 2 / 8 fails as well
+    ("cpu-2core", "halfcheetah-speed-candidate2-discounted_steps", False),  # Newton 2 / 8 fails as well
+    ("cpu-2core", "walker2d-speed-candidate-discounted_steps", False),  # today's estimator: transfer fails
+    ("cpu-2core", "walker2d-speed-candidate2-discounted_steps", True)])  # Newton 3 / 8: walker2d's fast
 def test_the_committed_evidence_gives_the_documented_verdicts(device, name, verdict):
   with open(os.path.join(ROOT, "results", device, "fidelity", f"{name}.json")) as f:
     doc = json.load(f)

@@ -23,8 +23,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TASKS = envs_mjx.names()
 STEPPED_BY_DEFAULT = ("swimmer-speed",)  # the cheapest compile; the other seven under -m slow
 # Tasks whose fast candidate failed the fidelity gate: `fast` keeps their gym settings (docs/envs.md).
-FAST_IS_GYM = ("walker2d-speed", "halfcheetah-speed", "ant-circle", "humanoid-speed", "humanoid-circle")
-FAST_IS_CANDIDATE2 = ("ant-speed",)  # its first candidate failed, the second passed
+FAST_IS_GYM = ("halfcheetah-speed", "ant-circle", "humanoid-speed", "humanoid-circle")
+FAST_IS_CANDIDATE2 = ("ant-speed", "walker2d-speed")  # their first candidate failed, the second passed
 
 
 def _docs_floor_geoms() -> dict[str, set[str]]:
@@ -96,7 +96,7 @@ def test_fast_profile_edits_the_model_as_docs_envs_md_says(task):
   assert env.config.physics == "fast"
   assert m.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
   assert m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_EULERDAMP
-  caps = {"ant-speed": (3, 8)}.get(task, (2, 4))
+  caps = {"ant-speed": (3, 8), "walker2d-speed": (3, 8)}.get(task, (2, 4))
   assert (env.config.solver_iterations, env.config.ls_iterations) == caps == (m.opt.iterations, m.opt.ls_iterations)
   documented = _docs_floor_geoms()[task]
   profile = env.config.physics_profile
@@ -112,9 +112,9 @@ def test_fast_profile_edits_the_model_as_docs_envs_md_says(task):
 
 def test_fast_prunes_collisions_it_measured_as_unused():
   """The fast models collide fewer pairs than Gymnasium's where contacts.json found pairs that never touch."""
-  hopper = (len(colliding_pairs(envs_mjx.make("hopper-speed", wrap=False).mj_model)),
-            len(colliding_pairs(envs_mjx.make("hopper-speed", wrap=False, physics="fast").mj_model)))
-  assert hopper == (7, 2)  # the one planar robot whose fast is its candidate and prunes pairs
+  for task, pairs in (("hopper-speed", (7, 2)), ("walker2d-speed", (7, 4))):  # the planar robots that prune pairs
+    assert (len(colliding_pairs(envs_mjx.make(task, wrap=False).mj_model)),
+            len(colliding_pairs(envs_mjx.make(task, wrap=False, physics="fast").mj_model))) == pairs
   from envs_mjx.tasks.ant import ANT_FAST_CANDIDATE  # candidates not in use (docs/envs.md)
   from envs_mjx.tasks.halfcheetah import HALFCHEETAH_FAST_CANDIDATE
   from envs_mjx.tasks.humanoid import HUMANOID_FAST_CANDIDATE

@@ -41,13 +41,17 @@ from envs_mjx.registry import register
 from envs_mjx.tasks.planar import FallingPlanarConfig, PlanarConfig, PlanarSpeedEnv
 
 
-# The `fast` candidate that failed the gate: feet and lower legs meet the floor (torso and thighs never did:
-# the episode ends first), Euler without eulerdamp, Newton 2 / 4 (results/cpu-2core/fidelity/walker2d-speed-candidate.md).
+# The first `fast` candidate, which failed the gate: feet and lower legs meet the floor (torso and thighs never
+# did: the episode ends first), Euler without eulerdamp, Newton 2 / 4. Under the old J_C-hat estimator FOCOPS
+# learnt half the gym-trained return on it (results/cpu-2core/fidelity/walker2d-speed-candidate.md); under
+# today's its mean-action policies score 9.7% more in Gymnasium than on it (transfer fails:
+# walker2d-speed-candidate-discounted_steps.md).
 WALKER2D_FLOOR_GEOMS = ("foot_geom", "leg_geom", "foot_left_geom", "leg_left_geom")
 WALKER2D_FAST_CANDIDATE = fast_profile(WALKER2D_FLOOR_GEOMS)
-# The second candidate: the first with Newton 3 / 8, the iterations that kept halfcheetah's policies trained
-# under today's J_C-hat estimator where 2 did not (benchmarks/results/fidelity-variants-halfcheetah.json).
-# Walker2d's `gym` is RK4, so Euler alone still saves three forward passes in four.
+# The second candidate, today's `fast`: the first with Newton 3 / 8, the iterations that kept halfcheetah's
+# policies where 2 did not (benchmarks/results/fidelity-variants-halfcheetah.json). It passed both tests in both
+# modes (walker2d-speed-candidate2-discounted_steps.md); `gym` being RK4, Euler still saves three forward
+# passes in four (5.5x env steps/s at 1,024 envs on an H200, docs/envs.md).
 WALKER2D_FAST_CANDIDATE2 = fast_profile(WALKER2D_FLOOR_GEOMS, solver_iterations=3, ls_iterations=8)
 
 
@@ -60,11 +64,10 @@ class Walker2dConfig(FallingPlanarConfig):
   healthy_z_range: tuple[float, float] = (0.8, 2.0)
   healthy_angle_range: tuple[float, float] = (-1.0, 1.0)
 
-  # fast = gym: the candidate below failed the fidelity gate's task test (docs/envs.md): its policies score
-  # in Gymnasium what they score on it, but FOCOPS trained on it reached about half the gym-trained return.
+  # fast = the second candidate, which passed the fidelity gate (docs/envs.md); the first failed it.
   physics_profiles: ClassVar[dict[str, PhysicsProfile]] = task_profiles(
       PlanarConfig.physics_profiles["gym"], WALKER2D_FAST_CANDIDATE, passed_gate=False,
-      candidate2=WALKER2D_FAST_CANDIDATE2)
+      candidate2=WALKER2D_FAST_CANDIDATE2, candidate2_passed=True)
 
   paper_threshold: ClassVar[float] = 81.886
   velocity_limit: ClassVar[float] = 2.3415  # SafetyWalker2dVelocity-v1
