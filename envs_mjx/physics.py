@@ -8,8 +8,8 @@
   model: Euler without implicit joint damping instead of RK4 (one forward pass per substep instead of four),
   Newton with 2 iterations (brax's 1 changed the task), and collisions only between the floor and the geoms
   that touch it in practice (measured: benchmarks/contacts.py, benchmarks/results/contacts.json); on Ant
-  (its second candidate) at half the timestep with twice the substeps and 3 Newton iterations. On the
-  other tasks `fast` is `gym`'s settings.
+  (its second candidate) at half the timestep with twice the substeps and 3 Newton iterations, on Walker2d
+  (its second candidate) with Newton 3 / 8. On the other tasks `fast` is `gym`'s settings.
 - `candidate`: the cheaper model proposed for the task, whether or not it passed the gate (on the tasks that
   passed it is `fast`). It exists so the gate's evidence for a rejected or ungated candidate can be rerun
   by a command; a study should use `gym` or `fast`.

@@ -197,13 +197,13 @@ def _table4_rows(cells: Sequence[Cell]) -> list[str]:
             if row["env"] == cell.task}
     paper = paper_values.TABLE4.get(cell.task, {})
     for i, algo in enumerate(studies.CONSTRAINED_ALGOS):
-      row = rows.get(algo, {})
+      row = rows[algo]  # a done cell has every algorithm's row (_cell_in)
       label = f"{cell.task} ({row['threshold']:.2f})" if i == 0 and row.get("threshold") is not None else ""
       values = []
       for quantity in ("reward", "cost"):
         theirs = paper.get(quantity, {}).get(algo)
         ours = (f"{row[quantity][0]:.1f} [{row[quantity][1]:.1f}, {row[quantity][2]:.1f}]" if quantity in row
-                else "not run" if not row else "no feasible seed" if quantity == "reward" else "—")
+                else "no feasible seed" if quantity == "reward" else "—")
         values.append(ours + (f" ({theirs[0]:g} ± {theirs[1]:g})" if theirs else ""))
       diff = (row.get("gymnasium") or {}).get("minus_mjx")
       sim = f"{diff['reward']['mean']:+.2f} / {diff['cost']['mean']:+.2f}" if diff else "not played"
