@@ -22,7 +22,6 @@ import sys
 import time
 
 import jax
-import jax.numpy as jnp
 
 from benchmarks import results_io
 from benchmarks.common import exclusive, parse_overrides

@@ -34,7 +34,6 @@ import dataclasses
 from typing import ClassVar
 
 import jax
-import jax.numpy as jnp
 
 from envs_mjx.physics import PhysicsProfile, fast_profile, task_profiles
 from envs_mjx.registry import register
