@@ -59,7 +59,7 @@ def test_episode_statistics_on_a_terminating_probe_have_the_known_answer():
   networks = _networks(env)
   runner = evaluate.make_episode_runner(env, networks, obs_clip=5.0)
   result = evaluate.evaluate(runner, _fresh_arrays(networks), seeds=(0, 1), episodes=2)
-  gamma, length = env.cost_discount, env.env.length
+  length = env.env.length
   for mode in evaluate.MODES:
     episodes = result.episodes[mode]
     np.testing.assert_array_equal(episodes["length"], length)

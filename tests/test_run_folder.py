@@ -3,7 +3,6 @@ run; nothing a user made is overwritten without `--force`, and a refused command
 
 import csv
 import json
-import os
 import shutil
 
 import numpy as np
