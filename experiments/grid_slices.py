@@ -58,6 +58,8 @@ def find_grid(root: str, config: Any, seeds: Sequence[int], identity: dict[str, 
     fields = manifest.get("config") or {}
     if not axes or "identity" not in manifest or (fields.get("env"), fields.get("algo")) != (config.env, config.algo):
       continue
+    if any(getattr(config, k, None) is None for k in axes):
+      continue  # the config leaves an axis unset (Figure 3's cost_threshold under Figure 1's own b): not a point
     point = {k: float(getattr(config, k)) for k in axes}
     grid_seeds = [int(s) for s in manifest["seeds"]]
     if not all(any(same_value(point[k], v) for v in values) for k, values in axes.items()) or \

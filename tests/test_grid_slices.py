@@ -92,3 +92,21 @@ def test_only_the_same_runs_are_read_out(root):
 def test_no_grid_slices_trains(root):
   with pytest.raises(Trained):
     run_specs([FIGURE1_FOCOPS], root, Scale(config_overrides=FAST, grid_slices=False), log=lambda line: None)
+
+
+def test_a_grid_over_an_axis_the_config_leaves_unset_is_passed_over(root):
+  """Figure 3's grid runs FOCOPS over cost_threshold, which Figure 1's config leaves None (its b comes from the
+  thresholds file): a study root holding one (sorted first) still finds the lambda grid."""
+  seeds = tuple(range(10))
+  config = study_config(FIGURE1_FOCOPS, Scale(config_overrides=FAST))
+  assert config.cost_threshold is None
+  figure3 = os.path.join(root, "sweeps", "hopper-speed-focops-calibrated")
+  shutil.copytree(os.path.join(root, "sweeps", os.path.basename(GRID)), figure3)
+  path = os.path.join(figure3, "sweep.json")
+  with open(path) as f:
+    manifest = json.load(f)
+  manifest["axes"] = {"cost_threshold": [10.0, 20.0, 30.0]}
+  with open(path, "w") as f:
+    json.dump(manifest, f)
+  found = grid_slices.find_grid(root, config, seeds, _identity(config, seeds))
+  assert found is not None and found.folder.endswith(os.path.basename(GRID)) and found.point == {"lam": 1.5}
