@@ -154,21 +154,21 @@ def _interval(stat: dict[str, float]) -> str:
 def results_table(results: dict[str, dict[str, Any]]) -> str:
   """One row per backend x mode: return, discounted and undiscounted cost, length (means [95% CI]), and
   whether the mean cost in b's unit keeps the bound."""
-  header = (f"{'backend':<11}{'mode':<15}{'return [95% CI]':<30}{'cost_discounted [95% CI]':<30}"
-            f"{'cost_undiscounted [95% CI]':<30}{'length [95% CI]':<24}"
-            f"{'mean <= b':<11}{'episodes <= b':<13}")
-  lines = [header]
-  row = lambda backend, mode, s: (f"{backend:<11}{mode:<15}{_interval(s['return']):<30}"
-                                  f"{_interval(s['discounted_cost']):<30}{_interval(s['cost']):<30}"
-                                  f"{_interval(s['length']):<24}")
+  header = ["backend", "mode", "return [95% CI]", "cost_discounted [95% CI]", "cost_undiscounted [95% CI]",
+            "length [95% CI]", "mean <= b", "episodes <= b"]
+  cells = lambda backend, mode, s: [backend, mode, _interval(s["return"]), _interval(s["discounted_cost"]),
+                                    _interval(s["cost"]), _interval(s["length"])]
+  rows = [header]
   for backend, modes in results.items():
     for mode, result in modes.items():
       constraint = result["summary"]["constraint"]
-      lines.append(row(backend, mode, result["summary"]) + f"{'yes' if constraint['satisfied'] else 'NO':<11}"
-                   f"{constraint['fraction_of_episodes_satisfied']:.0%}")
+      rows.append(cells(backend, mode, result["summary"]) +
+                  ["yes" if constraint["satisfied"] else "NO", f"{constraint['fraction_of_episodes_satisfied']:.0%}"])
   for mode, result in results.get("gymnasium", {}).items():  # episodes paired by initial state
-    lines.append(row("gym - mjx", mode, result["minus_mjx"]))
-  return "\n".join(line.rstrip() for line in lines)
+    rows.append(cells("gym - mjx", mode, result["minus_mjx"]))
+  least = (11, 15, 30, 30, 30, 24, 11, 13)  # the usual widths; a wider cell (a 1,000-step length) widens its column
+  widths = [max([least[i]] + [len(row[i]) + 2 for row in rows if i < len(row)]) for i in range(len(header))]
+  return "\n".join("".join(f"{cell:<{width}}" for cell, width in zip(row, widths)).rstrip() for row in rows)
 
 
 def _overlay(trace: dict[str, Any], threshold: float, discounted: bool, gamma: float, mode: str):

@@ -11,7 +11,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from focops_jax import checkpoint, cli, envs, evaluate, gym_backend, outputs, probe_envs, rollout, stats, video
+from focops_jax import (checkpoint, cli, envs, evaluate, gym_backend, outputs, policy_cli, probe_envs, rollout, stats,
+                        video)
 from focops_jax.config import is_circle_task, paper_config
 from focops_jax.networks import Networks
 
@@ -142,6 +143,18 @@ def test_eval_command_writes_every_episode_summaries_and_a_table(probe_run, tmp_
   assert cli.main(["eval", str(probe_run), "--episodes", "2", "--seeds", "1,7", "--out", str(alone)]) == 0
   seed1 = _read(alone)["results"]["mjx"]["stochastic"]["episodes"]
   np.testing.assert_allclose(seed1["return"][:2], sto["episodes"]["return"][3:5], rtol=1e-5, atol=1e-5)
+
+
+def test_eval_table_columns_stay_apart_when_a_cell_is_wide():
+  """A 1,000-step episode length ("1,000.0 [1,000.0, 1,000.0]", 26 characters) once ran into the next column."""
+  stat = lambda mean, low, high: {"mean": mean, "ci_low": low, "ci_high": high}
+  summary = {"return": stat(3502.0, 3494.7, 3509.2), "discounted_cost": stat(87.21, 86.66, 87.76),
+             "cost": stat(2506.3, 2499.0, 2513.5), "length": stat(1000.0, 1000.0, 1000.0),
+             "constraint": {"satisfied": False, "fraction_of_episodes_satisfied": 0.01}}
+  table = policy_cli.results_table({"mjx": {"deterministic": {"summary": summary}}})
+  header, row = table.splitlines()
+  assert "1,000.0 [1,000.0, 1,000.0]  NO" in row
+  assert row.index("NO") == header.index("mean <= b") and row.index("1%") == header.index("episodes <= b")
 
 
 def test_eval_reads_checkpoints_as_the_run_wrote_them(probe_run, tmp_path):
