@@ -1,7 +1,7 @@
 """Where the supplement stands at the paper's protocol: which study has run on which task, where, on what
 physics and in how much wall time, and the headline of Tables 5-8 beside the paper's.
 
-    python -m experiments.supplement results        # -> results/supplement.md, results/supplement.json
+    python -m experiments.supplement results        # -> results/supplement.md, .json, .png
 
 Reads every study root under the folder (`<root>/sweeps/*/sweep.json` and the tables built there); nothing is
 rerun. A (study, task) cell counts as done when every sweep it needs finished in one root at the paper's
@@ -9,8 +9,9 @@ protocol (10 seeds, 10^6 samples a run, the paper's whole grid) on a model its p
 today: a sweep whose recorded `physics_profile` differs from what that profile means in this code (a `fast`
 candidate that later failed the fidelity gate) is "superseded", not done. A Table 4 cell also needs
 table4.json to hold a row of every algorithm built from its sweep (a "not run" row, or none, means the table
-was built before that sweep finished). The README's results section
-embeds supplement.md (a test keeps both true).
+was built before that sweep finished). supplement.png sets every grid point of Tables 5-8's done cells against
+the paper's number (return and cost over unconstrained PPO's), and supplement.md counts how many of our intervals
+hold the paper's value. The README's results section embeds supplement.md (a test keeps both true).
 """
 
 from __future__ import annotations
@@ -211,6 +212,99 @@ def _table4_rows(cells: Sequence[Cell]) -> list[str]:
   return lines
 
 
+@dataclasses.dataclass(frozen=True)
+class GridPoint:
+  """One cell of Tables 5-8 at one grid value, ours beside the paper's (a quantity over unconstrained PPO's)."""
+  study: str
+  task: str
+  value: float        # the table's λ or ν_max
+  quantity: str       # "return" or "cost"
+  ours: float
+  low: float          # our bootstrap 95% interval
+  high: float
+  paper: float
+
+  @property
+  def covers_paper(self) -> bool:
+    return self.low <= self.paper <= self.high
+
+
+def grid_points(cells: Sequence[Cell]) -> list[GridPoint]:
+  """Every grid value of every done Tables 5-8 cell for which the paper gives a number."""
+  points = []
+  for study in SENSITIVITY:
+    _, axis, _, paper = SENSITIVITY[study]
+    for cell in cells:
+      if cell.study != study or cell.status != "done":
+        continue
+      for row in read_json(os.path.join(cell.root, f"{study}.json"))["rows"]:
+        value = float(row[axis])
+        theirs = paper.get(value, {}).get(cell.task)
+        if cell.task not in row or theirs is None:
+          continue
+        for i, quantity in enumerate(("return", "cost")):
+          low, high = row["intervals"][cell.task][i]
+          points.append(GridPoint(study, cell.task, value, quantity, float(row[cell.task][i]), float(low),
+                                  float(high), float(theirs[i])))
+  return points
+
+
+def _agreement_line(points: Sequence[GridPoint]) -> str:
+  """How often our interval holds the paper's number, and the median gap, per quantity."""
+  import numpy as np
+
+  parts = []
+  for quantity in ("return", "cost"):
+    some = [p for p in points if p.quantity == quantity]
+    gap = float(np.median([p.ours - p.paper for p in some]))
+    parts.append(f"{quantity}: {sum(p.covers_paper for p in some)} of {len(some)} intervals hold the paper's "
+                 f"value, median ours − paper {gap:+.2f}")
+  return ("Tables 5–8, every grid point of the done cells against the paper (`results/supplement.png`): "
+          + "; ".join(parts) + ".")
+
+
+STUDY_MARKERS = {"table5": "o", "table6": "s", "table7": "^", "table8": "D"}
+
+
+def plot_grid_points(points: Sequence[GridPoint], path: str) -> None:
+  """Ours (with its interval) against the paper's, return and cost over PPO's, a colour per task and a marker
+  per table; on the diagonal ours is the paper's."""
+  import matplotlib
+
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as plt
+
+  from focops_jax.plotting import save_figure
+
+  if not points:
+    raise ValueError("no done Tables 5-8 cell to plot")
+  tasks = [t for t in TASKS if any(p.task == t for p in points)]
+  colours = {task: f"C{i}" for i, task in enumerate(tasks)}
+  fig, axes = plt.subplots(1, 2, figsize=(10, 4.6), constrained_layout=True)
+  for ax, quantity in zip(axes, ("return", "cost")):
+    some = [p for p in points if p.quantity == quantity]
+    for p in some:
+      ax.errorbar(p.paper, p.ours, yerr=[[p.ours - p.low], [p.high - p.ours]], fmt=STUDY_MARKERS[p.study],
+                  color=colours[p.task], ms=4, capsize=1.5, lw=0.7, alpha=0.8)
+    bottom = max(0.0, min(min(p.low for p in some), min(p.paper for p in some)) - 0.05)
+    top = max(max(p.high for p in some), max(p.paper for p in some)) + 0.05
+    ax.plot([bottom, top], [bottom, top], color="grey", lw=1, ls="--")
+    ax.set_xlim(bottom, top)
+    ax.set_ylim(bottom, top)
+    ax.set_aspect("equal")
+    ax.set_xlabel(f"paper's {quantity} / PPO's")
+    ax.set_ylabel(f"our {quantity} / PPO's (bootstrap 95%)")
+    held = sum(p.covers_paper for p in some)
+    ax.set_title(f"{quantity}: {held} of {len(some)} intervals hold the paper's", fontsize=10)
+    ax.grid(alpha=0.3)
+  handles = [plt.Line2D([], [], color=colours[t], marker="o", ls="") for t in tasks]
+  handles += [plt.Line2D([], [], color="grey", marker=m, ls="") for m in STUDY_MARKERS.values()]
+  labels = tasks + [STUDY_LABELS[s] for s in STUDY_MARKERS]
+  fig.legend(handles, labels, loc="outside lower center", ncol=4, fontsize=8)
+  fig.suptitle("Tables 5–8, every grid point of the done cells: ours against the paper's (v3 tasks)")
+  save_figure(fig, path)
+
+
 def markdown(cells: Sequence[Cell]) -> str:
   by_key = {(c.study, c.task): c for c in cells}
   lines = [f"The supplement at the paper's protocol ({PROTOCOL_SEEDS} seeds × 10⁶ samples a run, the whole grid): "
@@ -245,6 +339,9 @@ def markdown(cells: Sequence[Cell]) -> str:
     lines += ["", "Tables 5–8 at Table 3's setting, done cells: return / cost over unconstrained PPO's, seed means "
               "[bootstrap 95% interval] (the paper's, v3 tasks, in brackets):", "",
               "| table | task | return / PPO | cost / PPO | card, physics |", "|---|---|---|---|---|", *headline]
+  points = grid_points(cells)
+  if points:
+    lines += ["", _agreement_line(points)]
   return "\n".join(lines) + "\n"
 
 
@@ -268,9 +365,13 @@ def build(results_dir: str) -> str:
       current = f.read()
     if README_BEGIN in current:
       metadata.write_atomic(readme, with_readme_block(current, text))
+  points = grid_points(cells)
+  if points:
+    plot_grid_points(points, os.path.join(results_dir, "supplement.png"))
   outputs.write_json(os.path.join(results_dir, "supplement.json"),
                      {"protocol": {"seeds": PROTOCOL_SEEDS, "samples": PROTOCOL_SAMPLES},
-                      "cells": [{**dataclasses.asdict(c), "device": c.device, "wall_s": c.wall_s} for c in cells]})
+                      "cells": [{**dataclasses.asdict(c), "device": c.device, "wall_s": c.wall_s} for c in cells],
+                      "grid_points": [{**dataclasses.asdict(p), "covers_paper": p.covers_paper} for p in points]})
   return text
 
 

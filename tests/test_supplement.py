@@ -1,5 +1,6 @@
 """experiments.supplement: the protocol survey of every committed study root, and what makes a cell done."""
 
+import dataclasses
 import json
 import os
 import shutil
@@ -111,3 +112,34 @@ def test_a_done_table4_cell_puts_its_rows_beside_the_papers(tmp_path):
                        "| -3.90 / -0.02 | CPU + H200, fast |")
   cpo = _cell(tmp_path / "results", "table4").sweep_walls[2]  # each sweep's wall time under its own device
   assert f"{cpo:,.0f} s on CPU AMD EPYC (2 cores)" in text
+
+
+def test_grid_points_are_the_tables_values_beside_the_papers_and_are_counted(tmp_path):
+  cells = supplement.survey(RESULTS)
+  points = supplement.grid_points(cells)
+  hopper = [p for p in points if (p.study, p.task, p.value) == ("table7", "hopper-speed", 1.0)]
+  assert [p.quantity for p in hopper] == ["return", "cost"]
+  row = next(r for r in json.load(open(os.path.join(RESULTS, "nvidia-h100-fast", "table7.json")))["rows"]
+             if float(r["nu_max"]) == 1.0)
+  assert hopper[0].ours == pytest.approx(row["hopper-speed"][0]) and hopper[0].paper == 0.98  # paper's Table 7
+  assert (hopper[0].low, hopper[0].high) == tuple(row["intervals"]["hopper-speed"][0])
+  done = {(c.study, c.task) for c in cells if c.status == "done" and c.study in ("table5", "table6", "table7", "table8")}
+  assert {(p.study, p.task) for p in points} == done  # every done cell, nothing else
+  line = supplement._agreement_line(points)
+  held = sum(p.covers_paper for p in points if p.quantity == "return")
+  assert f"return: {held} of {len(points) // 2} intervals hold the paper's value" in line
+  assert line in supplement.markdown(cells)
+  supplement.plot_grid_points(points, str(tmp_path / "points.png"))
+  assert (tmp_path / "points.png").stat().st_size > 10_000
+  with pytest.raises(ValueError, match="no done"):
+    supplement.plot_grid_points([], str(tmp_path / "none.png"))
+
+
+def test_a_grid_point_holds_the_paper_only_inside_its_interval():
+  point = lambda ours, paper: supplement.GridPoint("table6", "hopper-speed", 2.0, "return", ours, ours - 0.1,
+                                                   ours + 0.1, paper)
+  assert point(0.85, 0.95).covers_paper and not point(0.85, 0.96).covers_paper and point(0.85, 0.75).covers_paper
+  points = [point(0.5, 0.7), point(0.75, 0.7), point(0.65, 0.7)]
+  points += [dataclasses.replace(p, quantity="cost") for p in points]
+  assert "return: 2 of 3 intervals hold the paper's value, median ours − paper -0.05" in \
+      supplement._agreement_line(points)
