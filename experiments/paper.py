@@ -32,7 +32,7 @@ from envs_mjx.physics import PHYSICS
 from experiments.figures import build_figure1, build_figure3, with_drawn_tasks
 from experiments.studies import (CIRCLE_TASKS, SENSITIVITY, SPEED_TASKS, STUDIES, Scale, figure1_specs,
                                  figure3_specs, run_specs, sensitivity_specs, study_config, thresholds_specs)
-from experiments.tables import build_sensitivity, build_table4, build_thresholds
+from experiments.tables import build_sensitivity, build_table4, build_thresholds, with_tabled_tasks
 from focops_jax import compile_cache, interrupt, presets
 from focops_jax.algos import canonical_name
 
@@ -77,7 +77,8 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
   parser.add_argument("--keep-other-tasks", action="store_true",
                       help="table4: keep the rows table4.json has for tasks not in --envs (checked against their "
                            "sweeps) and evaluate only --envs; figure1/figure3: keep the panels of the tasks the "
-                           "figure already draws, redrawn from their sweeps")
+                           "figure already draws, redrawn from their sweeps; table5-8: keep the table's other "
+                           "task columns, recomputed from their sweeps")
   parser.add_argument("--gymnasium", action="store_true",
                       help="table4: also play each chosen policy's episodes in Gymnasium's CPU MuJoCo (the model "
                            "as shipped, same starts): the sim-to-sim table of docs/evaluation.md")
@@ -87,8 +88,8 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
   parser.add_argument("--num-processes", type=int, default=None, help="processes in the job")
   parser.add_argument("--process-id", type=int, default=None, help="this process's index; 0 writes the files")
   args = parser.parse_args(argv)
-  if args.keep_other_tasks and args.study not in ("table4", "figure1", "figure3"):
-    parser.error("--keep-other-tasks applies to table4, figure1 and figure3 only")
+  if args.keep_other_tasks and args.study == "thresholds":
+    parser.error("--keep-other-tasks applies to table4, table5-8, figure1 and figure3 only")
   if args.gymnasium and args.study != "table4":
     parser.error("--gymnasium applies to table4 only")
   file_values: dict[str, Any] = {}
@@ -161,7 +162,8 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
       print(f"{_name(prog)} table4: error: {error}", file=sys.stderr)
       return 2
   else:
-    build_sensitivity(args.out, args.study, envs, args.values)
+    tabled = with_tabled_tasks(args.out, args.study, envs) if args.keep_other_tasks else envs
+    build_sensitivity(args.out, args.study, tabled, args.values)
   print(f"{args.study}: written under {args.out}", flush=True)
   return 0
 

@@ -226,6 +226,23 @@ def _pm(stat: Any) -> str:
 
 
 
+def tabled_tasks(root: str, table: str) -> list[str]:
+  """The tasks `<root>/<table>.json` (one of Tables 5-8) has columns for, in its order; none without one."""
+  path = os.path.join(root, f"{table}.json")
+  if not os.path.exists(path):
+    return []
+  rows = read_json(path)["rows"]
+  axis = SENSITIVITY[table][1]
+  return [key for key in (rows[0] if rows else {}) if key not in (axis, "all", "intervals")]
+
+
+def with_tabled_tasks(root: str, table: str, envs: Sequence[str]) -> list[str]:
+  """The tasks the table already has, then those of `envs` it lacks: a table rebuilt for one task
+  (--keep-other-tasks) keeps the other columns, recomputed from their sweeps (and "all" over every column)."""
+  tabled = tabled_tasks(root, table)
+  return tabled + [env for env in envs if env not in tabled]
+
+
 def build_sensitivity(root: str, table: str, envs: Sequence[str], values: Sequence[float] | None = None) -> None:
   """App. I: per grid value and task, the seed-mean last-100-episode return and cost divided by those of
   unconstrained PPO at the same samples, with a bootstrap 95% interval (the grid's and PPO's seeds resampled

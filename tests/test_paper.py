@@ -178,7 +178,7 @@ def test_an_unknown_study_input_fails_with_a_message(tmp_path, capsys):
   assert paper.main(["figure3", "--out", str(tmp_path), "--envs", "hopper-speed", "--build-only"]) == 2
   assert "hopper-speed-focops-calibrated" in capsys.readouterr().err  # names the sweep it lacks
   with pytest.raises(SystemExit):
-    paper.main(["table5", "--keep-other-tasks", "--out", str(tmp_path), "--build-only"])
+    paper.main(["thresholds", "--keep-other-tasks", "--out", str(tmp_path), "--build-only"])
 
 
 @pytest.mark.parametrize("results", [RESULTS, GPU_RESULTS], ids=["cpu-2core", "nvidia-h200"])
@@ -284,3 +284,23 @@ def test_table4_plays_the_chosen_policy_in_gymnasium_too(tmp_path):
   assert "| swimmer-speed | FOCOPS | gym |" in text and text.count("| swimmer-speed |") == 1
   with pytest.raises(SystemExit):
     paper.main(["figure1", "--gymnasium", "--build-only", "--out", str(tmp_path)])
+
+
+def test_a_sensitivity_table_rebuilt_for_one_task_keeps_the_other_columns(tmp_path):
+  """table7 --envs swimmer-speed --keep-other-tasks over a table of hopper and swimmer: both columns stay, as a
+  build over both gives them; without the flag the table has swimmer's alone."""
+  results = os.path.join(os.path.dirname(RESULTS), "nvidia-h100-fast")
+  envs = ["hopper-speed", "swimmer-speed"]
+  for spec in studies.sensitivity_specs("table7", envs):
+    if not os.path.exists(os.path.join(spec.folder(results), "results.csv.gz")):
+      pytest.skip("the committed table7 grids' results are not in this checkout")
+    shutil.copytree(spec.folder(results), spec.folder(str(tmp_path)))
+  tables.build_sensitivity(str(tmp_path), "table7", envs)
+  both = json.load(open(tmp_path / "table7.json"))["rows"]
+  one = ["table7", "--envs", "swimmer-speed", "--build-only", "--out", str(tmp_path)]
+  assert paper.main(one + ["--keep-other-tasks"]) == 0
+  assert json.load(open(tmp_path / "table7.json"))["rows"] == both
+  assert tables.tabled_tasks(str(tmp_path), "table7") == envs
+  assert paper.main(one) == 0
+  assert tables.tabled_tasks(str(tmp_path), "table7") == ["swimmer-speed"]
+  assert tables.with_tabled_tasks(str(tmp_path), "table7", ["hopper-speed"]) == ["swimmer-speed", "hopper-speed"]
