@@ -159,29 +159,33 @@ def survey(results_dir: str) -> list[Cell]:
   return cells
 
 
+def _done_sensitivity_tables(cells: Sequence[Cell]):
+  """(study, cell, the rows of its table) for every done Tables 5-8 cell, table by table."""
+  for study in SENSITIVITY:
+    for cell in cells:
+      if cell.study == study and cell.status == "done":
+        yield study, cell, read_json(os.path.join(cell.root, f"{study}.json"))["rows"]
+
+
 def _headline_rows(cells: Sequence[Cell]) -> list[str]:
   """Tables 5-8 at Table 3's setting of the table's algorithm (`paper_config`'s λ or ν_max: PPO-L's ν_max is 1,
   the others' 2), ours [95% interval] (paper's), for every done task."""
   from focops_jax.config import paper_config
 
   lines = []
-  for study in SENSITIVITY:
+  for study, cell, rows in _done_sensitivity_tables(cells):
     algo, axis, _, paper = SENSITIVITY[study]
-    for cell in cells:
-      if cell.study != study or cell.status != "done":
-        continue
-      point = float(getattr(paper_config(cell.task, algo=algo), axis))
-      table = read_json(os.path.join(cell.root, f"{study}.json"))
-      row = next((r for r in table["rows"] if float(r[axis]) == point and cell.task in r), None)
-      if row is None:
-        continue
-      theirs = paper.get(point, {}).get(cell.task)
-      values = []
-      for i in (0, 1):
-        low, high = row["intervals"][cell.task][i]
-        values.append(f"{row[cell.task][i]:.2f} [{low:.2f}, {high:.2f}]" + (f" ({theirs[i]:.2f})" if theirs else ""))
-      label = f"{STUDY_LABELS[study].split(' (')[0]}, {AXIS_LABELS[axis]} = {point:g}"
-      lines.append(f"| {label} | {cell.task} | {values[0]} | {values[1]} | {cell.where} |")
+    point = float(getattr(paper_config(cell.task, algo=algo), axis))
+    row = next((r for r in rows if float(r[axis]) == point and cell.task in r), None)
+    if row is None:
+      continue
+    theirs = paper.get(point, {}).get(cell.task)
+    values = []
+    for i in (0, 1):
+      low, high = row["intervals"][cell.task][i]
+      values.append(f"{row[cell.task][i]:.2f} [{low:.2f}, {high:.2f}]" + (f" ({theirs[i]:.2f})" if theirs else ""))
+    label = f"{STUDY_LABELS[study].split(' (')[0]}, {AXIS_LABELS[axis]} = {point:g}"
+    lines.append(f"| {label} | {cell.task} | {values[0]} | {values[1]} | {cell.where} |")
   return lines
 
 
@@ -232,20 +236,17 @@ class GridPoint:
 def grid_points(cells: Sequence[Cell]) -> list[GridPoint]:
   """Every grid value of every done Tables 5-8 cell for which the paper gives a number."""
   points = []
-  for study in SENSITIVITY:
+  for study, cell, rows in _done_sensitivity_tables(cells):
     _, axis, _, paper = SENSITIVITY[study]
-    for cell in cells:
-      if cell.study != study or cell.status != "done":
+    for row in rows:
+      value = float(row[axis])
+      theirs = paper.get(value, {}).get(cell.task)
+      if cell.task not in row or theirs is None:
         continue
-      for row in read_json(os.path.join(cell.root, f"{study}.json"))["rows"]:
-        value = float(row[axis])
-        theirs = paper.get(value, {}).get(cell.task)
-        if cell.task not in row or theirs is None:
-          continue
-        for i, quantity in enumerate(("return", "cost")):
-          low, high = row["intervals"][cell.task][i]
-          points.append(GridPoint(study, cell.task, value, quantity, float(row[cell.task][i]), float(low),
-                                  float(high), float(theirs[i])))
+      for i, quantity in enumerate(("return", "cost")):
+        low, high = row["intervals"][cell.task][i]
+        points.append(GridPoint(study, cell.task, value, quantity, float(row[cell.task][i]), float(low),
+                                float(high), float(theirs[i])))
   return points
 
 

@@ -252,7 +252,7 @@ def test_a_committed_sensitivity_table_is_what_its_committed_sweeps_give(table, 
     pytest.skip(f"no committed {table}")
   committed = json.load(open(path))["rows"]
   axis = studies.SENSITIVITY[table][1]
-  envs = [key for key in committed[0] if key not in (axis, "all", "intervals")]  # in the table's order
+  envs = tables.tabled_tasks(results, table)  # in the table's order
   values = [row[axis] for row in committed]
   for spec in studies.sensitivity_specs(table, envs, values):
     shutil.copytree(spec.folder(results), spec.folder(str(tmp_path)))
