@@ -32,7 +32,7 @@ from envs_mjx.physics import PHYSICS
 from benchmarks import envs as env_bench
 from benchmarks import results_io
 from benchmarks.common import exclusive
-from focops_jax import grid, metadata
+from focops_jax import grid, metadata, xla_flags
 
 
 @dataclasses.dataclass(frozen=True)
@@ -175,6 +175,7 @@ def main(argv=None) -> int:
   parser.add_argument("--physics", choices=PHYSICS, default="gym",
                       help="the MJX tasks' physics profile (envs_mjx/physics.py), kept in every row")
   args = parser.parse_args(argv)
+  xla_flags.avoid_cpu_hang([args.env] if args.env else [])  # as a sweep runs the task (before JAX starts)
   cfg = suite(args.suite or ("cpu" if jax.devices()[0].platform == "cpu" else "gpu"))
   for name in ("env_steps", "iterations"):
     value = getattr(args, name)

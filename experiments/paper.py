@@ -33,7 +33,7 @@ from experiments.figures import build_figure1, build_figure3, with_drawn_tasks
 from experiments.studies import (CIRCLE_TASKS, SENSITIVITY, SPEED_TASKS, STUDIES, Scale, figure1_specs,
                                  figure3_specs, run_specs, sensitivity_specs, study_config, thresholds_specs)
 from experiments.tables import build_sensitivity, build_table4, build_thresholds, with_tabled_tasks
-from focops_jax import compile_cache, interrupt, presets
+from focops_jax import compile_cache, interrupt, presets, xla_flags
 from focops_jax.algos import canonical_name
 
 DEFAULT_SAMPLES = 1_000_000
@@ -127,6 +127,8 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
     return 2
   if not args.build_only:
     from focops_jax import multihost
+
+    xla_flags.avoid_cpu_hang(envs)  # before JAX's backend starts (focops_jax/xla_flags.py)
 
     try:  # several processes of one job (docs/multihost.md): joined before anything touches a device
       multihost.initialize(multihost.launch_from(args.distributed, args.coordinator, args.num_processes,

@@ -11,7 +11,7 @@ import os
 import sys
 from typing import Any, Optional
 
-from focops_jax import flags, interrupt, presets
+from focops_jax import flags, interrupt, presets, xla_flags
 from focops_jax.config import TrainConfig
 from focops_jax.flags import EXIT_NONFINITE, check_count
 
@@ -196,6 +196,7 @@ def validate_sweep(args: SweepArgs) -> SweepPlan:
     raise ValueError("--resume continues the sweep in --out, --force replaces it: pass one of them")
   if not args.resume:
     config, axes, seeds = sweep_plan(args)  # first: a bad flag is refused before the imports below load JAX
+    xla_flags.avoid_cpu_hang([config.env])  # before JAX's backend starts (focops_jax/xla_flags.py)
   from focops_jax import checkpoint, logging_sinks, multihost
 
   # Before anything touches a device: several processes see each other's devices only if they join first.
@@ -205,6 +206,7 @@ def validate_sweep(args: SweepArgs) -> SweepPlan:
   # reading (or its error).
   if args.resume:
     config, axes, seeds, out, meta = multihost.agreed(lambda: _resume_plan(args))
+    xla_flags.avoid_cpu_hang([config.env])  # one process: JAX's backend has not started yet
   else:
     def check_folder() -> str:
       out = checkpoint.check_writable_dir(sweep_out_dir(args, config), "--out")
