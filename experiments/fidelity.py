@@ -43,6 +43,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from focops_jax import xla_flags
 from focops_jax.config import cost_statistic
 from focops_jax.stats import format_interval
 
@@ -381,6 +382,7 @@ def main(argv: list[str] | None = None) -> int:
   except ValueError as error:
     print(f"experiments.fidelity: error: {error}", file=sys.stderr)
     return 2
+  xla_flags.avoid_cpu_hang([fast_config.env])  # before JAX's backend starts (focops_jax/xla_flags.py)
   t0 = time.perf_counter()
   print(f"fidelity gate for {fast_config.env} ({fast_config.algo}): seeds {list(seeds)} x {args.episodes} episodes",
         flush=True)

@@ -11,9 +11,9 @@ it hung (3 of 3): XLA must read the flag from XLA_FLAGS, which it reads once, wh
 
 For every task it would cost the others: hopper-speed's 4-run program ran 0.81x as fast on 2 CPU cores
 without that scheduler (benchmarks/results, rows tagged "cpu_scheduler_*"), and no other task's program has
-hung. So the commands that run several runs in one program (`focops sweep`, `focops paper` /
-`python -m experiments.paper`, `python -m benchmarks.steps_per_sec`) call `avoid_cpu_hang` with their tasks
-before JAX starts: the flag is set for the whole process when a humanoid task is among them, unless the
+hung. So the commands that run several runs or episodes in one program (`focops sweep`, `focops paper` /
+`python -m experiments.paper`, `python -m experiments.fidelity`, `python -m benchmarks.steps_per_sec`) call
+`avoid_cpu_hang` with their tasks before JAX starts: the flag is set for the whole process when a humanoid task is among them, unless the
 user's XLA_FLAGS names it (their choice wins). GPU compiles ignore `xla_cpu_*` flags.
 """
 
