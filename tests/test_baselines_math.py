@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 import scipy.optimize
 
-from focops_jax import distributions, second_order
+from focops_jax import second_order
 from focops_jax.algos import cpo, ppo, surrogates, trust_region
-from focops_jax.batch import Batch
 from focops_jax.networks import Networks
+
+from batch_testing import sampled_batch
 
 
 def _random_spd(rng, size, condition=10.0):
@@ -48,7 +49,7 @@ def test_conjugate_gradient_stops_at_its_iteration_cap_and_on_a_zero_rhs():
 
 def _tiny_policy_and_batch(key, batch_size=9, obs_size=3, action_size=2, dtype=jnp.float32):
   networks = Networks(obs_size=obs_size, action_size=action_size, hidden_sizes=(5,), init_scheme="original")
-  keys = jax.random.split(key, 5)
+  keys = jax.random.split(key, 4)
   params, _, _ = networks.init_params(keys[0], -0.5)
   # Move theta_k off its initialisation (zero mean head) so every parameter has curvature.
   params = jax.tree.map(lambda p, k: (p + 0.3 * jax.random.normal(k, p.shape)).astype(dtype), params,
@@ -56,12 +57,7 @@ def _tiny_policy_and_batch(key, batch_size=9, obs_size=3, action_size=2, dtype=j
                                            list(jax.random.split(keys[1], len(jax.tree.leaves(params))))))
   obs = jax.random.normal(keys[2], (batch_size, obs_size), dtype)
   old_means, old_log_stds = networks.policy_apply(params, obs)
-  actions = distributions.sample(keys[3], old_means, old_log_stds)
-  advantages, cost_advantages = jax.random.normal(keys[4], (2, batch_size))
-  batch = Batch(obs=obs, actions=actions, old_means=old_means, old_log_stds=old_log_stds,
-                old_log_probs=distributions.log_prob(old_means, old_log_stds, actions), advantages=advantages,
-                cost_advantages=cost_advantages, value_targets=jnp.zeros(batch_size),
-                cost_value_targets=jnp.zeros(batch_size))
+  batch = sampled_batch(keys[3], obs, old_means, old_log_stds)
   flat, unravel = second_order.ravel(params)
   policy = trust_region.FlatPolicy(params=flat, unravel=unravel, policy_apply=networks.policy_apply, batch=batch)
   return policy, batch

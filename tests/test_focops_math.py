@@ -10,7 +10,8 @@ import pytest
 
 from focops_jax import distributions, gae, lagrange, normalization, optim
 from focops_jax.algos.focops import policy_loss
-from focops_jax.batch import Batch
+
+from batch_testing import sampled_batch
 
 
 # ---- diagonal-Gaussian KL ----
@@ -94,7 +95,7 @@ def _linear_policy(params, obs):
 
 
 def _random_batch(key, batch_size=64, obs_size=3, action_size=2):
-  keys = jax.random.split(key, 8)
+  keys = jax.random.split(key, 7)
   params = {"w": jax.random.normal(keys[0], (obs_size, action_size)) * 0.5,
             "b": jax.random.normal(keys[1], (action_size,)) * 0.1,
             "log_std": jnp.array([-0.5, -0.2])}
@@ -103,12 +104,7 @@ def _random_batch(key, batch_size=64, obs_size=3, action_size=2):
                             {"w": keys[2], "b": keys[3], "log_std": keys[4]})
   obs = jax.random.normal(keys[5], (batch_size, obs_size))
   old_means, old_log_stds = _linear_policy(old_params, obs)
-  actions = distributions.sample(keys[6], old_means, old_log_stds)
-  advantages, cost_advantages = jax.random.normal(keys[7], (2, batch_size))
-  batch = Batch(obs=obs, actions=actions, old_means=old_means, old_log_stds=old_log_stds,
-                old_log_probs=distributions.log_prob(old_means, old_log_stds, actions), advantages=advantages,
-                cost_advantages=cost_advantages, value_targets=jnp.zeros(batch_size),
-                cost_value_targets=jnp.zeros(batch_size))
+  batch = sampled_batch(keys[6], obs, old_means, old_log_stds)
   return params, batch
 
 
