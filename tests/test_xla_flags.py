@@ -55,3 +55,22 @@ def test_too_late_it_warns_and_leaves_xla_flags_alone():
   done = _fresh_python(code)
   assert done.stdout.split() == ["False", "None"]
   assert "backend started before" in done.stderr and f"XLA_FLAGS={FLAG}=false" in done.stderr
+
+
+def test_a_resumed_humanoid_sweep_sets_it_before_the_checkpoint_starts_jax(tmp_path):
+  # Reading a checkpoint starts JAX's backend (orbax), so --resume must take the task from config.toml first.
+  folder = tmp_path / "sweep"
+  (folder / "checkpoints").mkdir(parents=True)
+  code = ("import os; from focops_jax import presets; from focops_jax.sweep_cli import SweepArgs, validate_sweep\n"
+          "from jax._src import xla_bridge\n"
+          f"folder = {str(folder)!r}\n"
+          "open(os.path.join(folder, presets.RUN_CONFIG_FILE), 'w').write("
+          "presets.dump_toml(presets.preset_config('paper', 'humanoid-speed')))\n"
+          "try:\n"
+          "  validate_sweep(SweepArgs(out=folder, resume=True))\n"
+          "except ValueError as error:\n"
+          "  print('refused:', 'checkpoint' in str(error))\n"
+          "print(os.environ.get('XLA_FLAGS'))")
+  done = _fresh_python(code)
+  assert done.stdout.splitlines() == ["refused: True", f"{FLAG}=false"]  # no checkpoint there, flag set first
+  assert "backend started before" not in done.stderr
