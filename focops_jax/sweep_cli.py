@@ -197,10 +197,6 @@ def validate_sweep(args: SweepArgs) -> SweepPlan:
   if not args.resume:
     config, axes, seeds = sweep_plan(args)  # first: a bad flag is refused before the imports below load JAX
     xla_flags.avoid_cpu_hang([config.env])  # before JAX's backend starts (focops_jax/xla_flags.py)
-  else:  # the same, before reading the checkpoint starts JAX's backend (orbax does)
-    env = _resume_env(args)
-    if env is not None:
-      xla_flags.avoid_cpu_hang([env])
   from focops_jax import checkpoint, logging_sinks, multihost
 
   # Before anything touches a device: several processes see each other's devices only if they join first.
@@ -210,6 +206,7 @@ def validate_sweep(args: SweepArgs) -> SweepPlan:
   # reading (or its error).
   if args.resume:
     config, axes, seeds, out, meta = multihost.agreed(lambda: _resume_plan(args))
+    xla_flags.avoid_cpu_hang([config.env])  # the other processes of several (process 0 set it in _resume_plan)
   else:
     def check_folder() -> str:
       out = checkpoint.check_writable_dir(sweep_out_dir(args, config), "--out")
@@ -249,17 +246,6 @@ def _progress_display(config: TrainConfig, axes: dict[str, tuple[float, ...]], s
   return display, on_progress
 
 
-def _resume_env(args: SweepArgs) -> str | None:
-  """The task a --resume will run (--env, else the sweep folder's config.toml), read without starting JAX;
-  None where the folder cannot say (`_resume_plan` then reports why)."""
-  if args.env is not None:
-    return args.env
-  try:
-    return presets.run_config(args.out or sweep_out_dir(args, sweep_plan(args)[0])).config.env
-  except (ValueError, OSError):
-    return None
-
-
 def _resume_plan(args: SweepArgs) -> tuple[TrainConfig, dict[str, tuple[float, ...]], tuple[int, ...], str,
                                           dict[str, Any]]:
   """--resume: the sweep's own config (its config.toml) and grid (its checkpoint's axes and seeds) with the
@@ -276,6 +262,7 @@ def _resume_plan(args: SweepArgs) -> tuple[TrainConfig, dict[str, tuple[float, .
   checkpoint.check_writable_dir(out, "--out")
   config, differences = presets.resume_config(presets.run_config(out), env=args.env, preset=args.preset,
                                               config_file=args.config, flags=_config_flags(args))
+  xla_flags.avoid_cpu_hang([config.env])  # before reading the checkpoint starts JAX's backend (orbax does)
   checkpoint_dir = os.path.join(out, "checkpoints")
   meta = checkpoint.newest_meta(checkpoint_dir)
   where = f"--resume: checkpoint {os.path.join(checkpoint_dir, str(meta['step']))}"
