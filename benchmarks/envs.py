@@ -178,6 +178,7 @@ def main(argv=None) -> int:
   widths = args.widths or ([1, 8, 64] if on_cpu else [1, 64, 1024, 4096, 16384])
   num_steps = args.steps or (100 if on_cpu else 1000)
   out = args.out or results_io.default_results_path()
+  results_io.check_writable(out)  # before the compiles, not after them
   print(f"device: {metadata.device_name()}  steps/scan: {num_steps}  -> {out}", flush=True)
   print(f"{'task':<18}{'physics':>8}{'num_envs':>9}{'steps/s':>14}{'compile s':>11}", flush=True)
   settings = [(name, width, physics) for name in names for physics in args.physics for width in widths]

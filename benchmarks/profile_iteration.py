@@ -125,6 +125,7 @@ def main(argv=None) -> int:
   global LOCK
   LOCK = args.lock
   out = args.out or os.path.join(results_io.RESULTS_DIR, f"profile-{results_io.device_slug()}.json")
+  results_io.check_writable(out)  # before the compiles, not after them
   print(f"device: {metadata.device_name()} -> {out}", flush=True)
   for runs in args.runs:
     row = profile(args.env, runs, args.iterations, args.repeats, parse_overrides(args.env_override),

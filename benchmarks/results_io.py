@@ -69,18 +69,32 @@ def row_key(row: dict[str, Any]) -> tuple:
                                                 row.get("tag"))
 
 
+def _read(path: str) -> dict[str, Any]:
+  if not os.path.exists(path):
+    return {"rows": []}
+  with open(path) as f:
+    return json.load(f)
+
+
+def _refuse_other_device(path: str, doc: dict[str, Any], device: str) -> None:
+  if doc.get("device") not in (None, device):
+    raise ValueError(f"{path} holds rows of {doc['device']!r}, not {device!r}")
+
+
+def check_writable(path: str, device: str | None = None) -> None:
+  """Refuses, before anything is measured, a results file that `merge_rows` would refuse after the
+  measurement: one that holds another device's rows (e.g. an H100's file named with --out on an H200)."""
+  _refuse_other_device(path, _read(path), device or device_name())
+
+
 def merge_rows(path: str, new_rows: Iterable[dict[str, Any]], *, device: str | None = None,
                commit: str | None = None, package_versions: dict[str, str] | None = None) -> dict[str, Any]:
   """Add rows to the device's results file, replacing earlier rows with the same key. Each row keeps the
   commit that measured it; the document's device, commit and versions are the latest writer's (this
   process's unless given, e.g. when importing another machine's file: see `import_results`)."""
-  doc = {"rows": []}
-  if os.path.exists(path):
-    with open(path) as f:
-      doc = json.load(f)
+  doc = _read(path)
   device = device or device_name()
-  if doc.get("device") not in (None, device):
-    raise ValueError(f"{path} holds rows of {doc['device']!r}, not {device!r}")
+  _refuse_other_device(path, doc, device)
   commit = commit or git_commit()
   new_rows = [{"commit": commit, **r} for r in new_rows]
   new_keys = {row_key(r) for r in new_rows}

@@ -194,6 +194,7 @@ def main(argv=None) -> int:
     parser.error(f"--layouts: {error}")
   from focops_jax import probe_envs  # noqa: F401  (registers probe-* envs, used by the smoke suite)
   out = args.out or results_io.default_results_path()
+  results_io.check_writable(out)  # before the compiles, not after them
   print(f"device: {metadata.device_name()} -> {out}", flush=True)
 
   if args.newton_loop is not None:

@@ -92,6 +92,29 @@ def test_import_results_files_rows_under_the_source_device(tmp_path):
     results_io.import_results(str(tmp_path / "empty.json"))
 
 
+@pytest.mark.parametrize("script", ["envs", "steps_per_sec", "profile_iteration"])
+def test_a_results_file_of_another_device_is_refused_before_anything_is_measured(tmp_path, monkeypatch, script):
+  """--out naming another card's file (an H100's on an H200) used to fail at the first row's write, after
+  minutes of compiles; each script now refuses it first."""
+  import importlib
+
+  module = importlib.import_module(f"benchmarks.{script}")
+  measured = []
+  for name in ("prepare", "measure_focops", "profile"):  # each script's measuring entry point
+    if hasattr(module, name):
+      monkeypatch.setattr(module, name, lambda *a, **k: measured.append(a))
+  if script == "steps_per_sec":
+    monkeypatch.setattr(module.env_bench, "measure", lambda *a, **k: measured.append(a))
+  out = tmp_path / "other.json"
+  out.write_text(json.dumps(dict(device="NVIDIA Some Other Card", rows=[])))
+  argv = {"envs": ["--envs", "probe-constant", "--widths", "1", "--steps", "2"],
+          "steps_per_sec": ["--suite", "smoke"],
+          "profile_iteration": ["--env", "probe-constant", "--runs", "1"]}[script]
+  with pytest.raises(ValueError, match="holds rows of 'NVIDIA Some Other Card'"):
+    module.main(argv + ["--out", str(out)])
+  assert measured == []
+
+
 def test_two_cpu_models_with_the_same_core_count_get_files_of_their_own(tmp_path):
   """The first CPU keeps cpu-<n>core.json; another model of as many cores (another machine's file imported,
   or a benchmark run there) gets its model in the name instead of a refusal; the count is the name's own."""
