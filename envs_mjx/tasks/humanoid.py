@@ -49,8 +49,8 @@ class HumanoidRobotConfig(FreeBodyRobotConfig):
   reset_noise_scale: float = 1e-2
   # PGS is not in MJX: Newton. 4/8 gave bit-identical steps to Newton 50/50 from 164 Gym states (2/4 did
   # not: up to 1.2 in the observation), and 20-step rollouts match Gym's own PGS to ~4e-5.
-  # fast = gym until HUMANOID_FAST_CANDIDATE passes the fidelity gate (docs/envs.md): it needs gym-trained
-  # humanoid runs, hours on a CPU.
+  # fast = gym: HUMANOID_FAST_CANDIDATE failed the fidelity gate at 3 seeds a side (sampled actions: cost
+  # over b where the gym-trained runs' was under it; docs/envs.md), so it stays `candidate` only.
   physics_profiles: ClassVar[dict[str, PhysicsProfile]] = task_profiles(
       PhysicsProfile(solver_iterations=4, ls_iterations=8), HUMANOID_FAST_CANDIDATE, passed_gate=False)
   healthy_z_range: tuple[float, float] = (1.0, 2.0)
