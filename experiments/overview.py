@@ -72,6 +72,22 @@ def sweep_wall_s(manifest: dict[str, Any]) -> tuple[float, bool]:
   return float(manifest.get("wall_s", math.nan)), manifest.get("resumed_from_step") is None
 
 
+def sweep_devices(folder: str, manifest: dict[str, Any]) -> str:
+  """Every device the sweep ran on, in order (`provenance.json`'s attempts: a sweep resumed on another
+  machine ran on both), else the manifest's, which names only the last process's."""
+  devices: list[str] = []
+  try:
+    with open(os.path.join(folder, "provenance.json")) as f:
+      attempts = json.load(f).get("attempts", [])
+  except (OSError, ValueError):
+    attempts = []
+  for attempt in attempts:
+    device = attempt.get("device")
+    if device and device not in devices:
+      devices.append(str(device))
+  return " + ".join(devices) if devices else str(manifest.get("device", "?"))
+
+
 def read_folder(folder: str, root: str) -> list[Entry]:
   """The entries of one sweep folder (one per grid point); a run that did not finish fails loudly. A sweep
   read out of a grid (experiments/grid_slices.py) has none: its runs are the grid's entry at that point."""
@@ -105,7 +121,7 @@ def read_folder(folder: str, root: str) -> list[Entry]:
         episode_start="staggered" if config.get("stagger_episodes") else "together", seeds=len(members),
         return_ci=bootstrap_mean_ci(returns), cost_ci=bootstrap_mean_ci(costs), threshold=thresholds.pop(),
         wall_s=wall_s, compile_s=float(manifest.get("compile_s", math.nan)),
-        device=str(manifest.get("device", "?")), commit=str(manifest.get("commit", "?")), wall_complete=complete,
+        device=sweep_devices(folder, manifest), commit=str(manifest.get("commit", "?")), wall_complete=complete,
         setup=setup_label(config, manifest.get("physics_profile"))))
   return entries
 

@@ -78,6 +78,17 @@ def test_a_resumed_sweeps_wall_time_covers_all_its_processes_or_is_marked_a_lowe
   assert "| 40 (2) |" in lines["cpo"] and "| ≥ 12 (2) |" in lines["focops"] and "| 12 (2) |" in lines["ppo"]
 
 
+def test_a_sweep_resumed_on_another_machine_names_every_device_it_ran_on(tmp_path):
+  _sweep(tmp_path, "ppo", "ppo", [100.0], [30.0])
+  _sweep(tmp_path, "cpo", "cpo", [80.0], [9.0])
+  attempts = [{"device": "CPU AMD EPYC (2 cores)"}, {"device": "NVIDIA H100 80GB HBM3"},
+              {"device": "NVIDIA H100 80GB HBM3"}]
+  (tmp_path / "sweeps" / "cpo" / "provenance.json").write_text(json.dumps({"attempts": attempts}))
+  rows = {r["algo"]: r for r in overview.write_overview(str(tmp_path))}
+  assert rows["cpo"]["device"] == "CPU AMD EPYC (2 cores) + NVIDIA H100 80GB HBM3"
+  assert rows["ppo"]["device"] == "CPU test"  # no provenance.json: the manifest's
+
+
 def test_unfinished_sweeps_and_empty_roots_are_refused(tmp_path, capsys):
   assert overview.main([str(tmp_path)]) == 2
   assert "no sweep folders" in capsys.readouterr().err
