@@ -27,7 +27,7 @@ import sys
 from typing import Any, Sequence
 
 
-from focops_jax import envs, names
+from focops_jax import envs, names, provenance
 from focops_jax.stats import bootstrap_mean_ci
 
 ALGORITHM_ORDER = ("ppo", "ppo_lagrangian", "trpo_lagrangian", "cpo", "focops")
@@ -76,12 +76,7 @@ def sweep_devices(folder: str, manifest: dict[str, Any]) -> str:
   """Every device the sweep ran on, in order (`provenance.json`'s attempts: a sweep resumed on another
   machine ran on both), else the manifest's, which names only the last process's."""
   devices: list[str] = []
-  try:
-    with open(os.path.join(folder, "provenance.json")) as f:
-      attempts = json.load(f).get("attempts", [])
-  except (OSError, ValueError):
-    attempts = []
-  for attempt in attempts:
+  for attempt in provenance.read_attempts(folder):
     device = attempt.get("device")
     if device and device not in devices:
       devices.append(str(device))

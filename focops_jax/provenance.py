@@ -82,18 +82,21 @@ def attempt_record(command: str, args: Any, program: str = "focops") -> dict[str
   }
 
 
+def read_attempts(run_dir: str) -> list[dict[str, Any]]:
+  """The folder's recorded starts, oldest first; none where provenance.json is missing or unreadable."""
+  try:
+    with open(os.path.join(run_dir, PROVENANCE_FILE)) as f:
+      return list(json.load(f).get("attempts", []))
+  except (OSError, ValueError, AttributeError):
+    return []
+
+
 def record_run(run_dir: str, config: TrainConfig, command: str, args: Any,
                program: str = "focops") -> dict[str, Any]:
   """Write config.toml and provenance.json (this attempt appended to the folder's earlier ones)."""
   attempt = attempt_record(command, args, program)
   path = os.path.join(run_dir, PROVENANCE_FILE)
-  attempts = []
-  if os.path.exists(path):
-    try:
-      with open(path) as f:
-        attempts = list(json.load(f).get("attempts", []))
-    except (OSError, ValueError, AttributeError):
-      attempts = []  # unreadable: this attempt starts the record again
+  attempts = read_attempts(run_dir)  # unreadable: this attempt starts the record again
   doc = {"config": outputs.jsonable(dataclasses.asdict(config)), "attempts": attempts + [outputs.jsonable(attempt)]}
   write_atomic(os.path.join(run_dir, CONFIG_TOML), presets.dump_toml(config, attempt["preset"]))
   outputs.write_json(path, doc)
