@@ -19,6 +19,8 @@ The gate, per mode (docs/envs.md):
             gym-trained runs' interval top (equal or better constraint satisfaction).
 Intervals: normal 95% bootstrap, over the pooled episodes (transfer, and the table's episode statistics) or
 over the per-run means (task).
+Without `--gym` only the transfer test runs (the verdict "transfer only"): for a task whose gym-trained side is not
+trained yet (the circle tasks at a budget that learns them), what the fast-trained policies do in Gymnasium.
 `--fast A B` / `--gym A B` pool the runs of several sweeps of one setting (e.g. seeds 3-5 run after seeds
 0-2; the sweeps must differ in seeds only). `--fast-point lam=1.5` plays only the --fast sweeps' runs at that
 grid point (e.g. the λ = 1.5 seeds of Table 5's grid), to gate a bigger study's policies against a --gym sweep
@@ -171,9 +173,10 @@ def _close(a: float, b: float, difference: dict[str, float], tolerance: float) -
   return bool(within or difference["ci_low"] <= 0.0 <= difference["ci_high"])
 
 
-def gate(fast: dict[str, Any], gym: dict[str, Any], tolerance: float = TOLERANCE,
+def gate(fast: dict[str, Any], gym: dict[str, Any] | None, tolerance: float = TOLERANCE,
          num_bootstrap: int = 1000) -> dict[str, Any]:
-  """The gate's numbers and verdicts per mode, from `play_sweep` of the fast and the gym-trained sweep."""
+  """The gate's numbers and verdicts per mode, from `play_sweep` of the fast and the gym-trained sweep; with
+  `gym` None the transfer test alone (`pass` and each mode's `task_pass` None: not judged)."""
   from focops_jax import evaluate
 
   threshold, discounted = fast["threshold"], fast["discounted"]
@@ -186,24 +189,30 @@ def gate(fast: dict[str, Any], gym: dict[str, Any], tolerance: float = TOLERANCE
         {"return": float(np.mean(r[backend][mode]["return"])),
          "constraint": float(np.mean(evaluate.constraint_cost(r[backend][mode], discounted)))}
         for r in played["runs"]]
-    fast_mjx, fast_gym, gym_gym = summary(fast, "mjx"), summary(fast, "gymnasium"), summary(gym, "gymnasium")
+    fast_mjx, fast_gym = summary(fast, "mjx"), summary(fast, "gymnasium")
     difference = evaluate.paired_difference(_pooled(fast["runs"], "gymnasium", mode),
                                             _pooled(fast["runs"], "mjx", mode), num_bootstrap)
     transfer = (_close(fast_gym["return"]["mean"], fast_mjx["return"]["mean"], difference["return"], tolerance)
                 and _close(fast_gym["constraint"]["mean"], fast_mjx["constraint"]["mean"], difference[cost_key],
                            tolerance))
-    fast_runs, gym_runs = _over_runs(per_run(fast, "gymnasium")), _over_runs(per_run(gym, "gymnasium"))
+    fast_runs = _over_runs(per_run(fast, "gymnasium"))
+    result = {"fast_policies_mjx_fast": fast_mjx, "fast_policies_gymnasium": fast_gym,
+              "gymnasium_minus_mjx_fast": difference,
+              "per_run": {"fast_mjx": per_run(fast, "mjx"), "fast_gymnasium": per_run(fast, "gymnasium")},
+              "over_runs": {"fast_gymnasium": fast_runs}, "transfer_pass": bool(transfer)}
+    if gym is None:
+      out["modes"][mode] = {**result, "task_pass": None, "pass": None}
+      continue
+    gym_runs = _over_runs(per_run(gym, "gymnasium"))
     task = bool(fast_runs["return"]["mean"] >= gym_runs["return"]["ci_low"]
                 and fast_runs["constraint"]["mean"] <= max(threshold, gym_runs["constraint"]["ci_high"]))
-    out["modes"][mode] = {
-        "fast_policies_mjx_fast": fast_mjx, "fast_policies_gymnasium": fast_gym,
-        "gym_policies_gymnasium": gym_gym, "gym_policies_mjx_gym": summary(gym, "mjx"),
-        "gymnasium_minus_mjx_fast": difference,
-        "per_run": {"fast_mjx": per_run(fast, "mjx"), "fast_gymnasium": per_run(fast, "gymnasium"),
-                    "gym_gymnasium": per_run(gym, "gymnasium")},
-        "over_runs": {"fast_gymnasium": fast_runs, "gym_gymnasium": gym_runs},
-        "transfer_pass": bool(transfer), "task_pass": task, "pass": bool(transfer and task)}
-  out["pass"] = all(m["pass"] for m in out["modes"].values())
+    result["per_run"]["gym_gymnasium"] = per_run(gym, "gymnasium")
+    result["over_runs"]["gym_gymnasium"] = gym_runs
+    out["modes"][mode] = {**result, "gym_policies_gymnasium": summary(gym, "gymnasium"),
+                          "gym_policies_mjx_gym": summary(gym, "mjx"), "task_pass": task,
+                          "pass": bool(transfer and task)}
+  passes = [m["pass"] for m in out["modes"].values()]
+  out["pass"] = None if gym is None else all(passes)
   return out
 
 
@@ -213,26 +222,36 @@ def _cell(stat: dict[str, float]) -> str:
 
 def markdown(env: str, result: dict[str, Any]) -> str:
   b = result["threshold"]
+  judged = result["pass"] is not None
   lines = [f"{env}: b = {b:g} on the {result['cost_key'].replace('_', ' ')}; mean [95% interval] over the pooled "
            "episodes of every run, or over the runs' means (rows \"over runs\": each run's return / cost listed); "
-           "transfer compares the first two rows of a mode, task the two \"over runs\" rows",
+           "transfer compares the first two rows of a mode" + (", task the two \"over runs\" rows" if judged else
+                                                               "; no gym-trained side, so no task test"),
            "",
            "| mode | policies | played in | return | constraint cost | pass |",
            "|---|---|---|---|---|---|"]
   for mode, m in result["modes"].items():
     rows = [("fast-trained", "MJX fast", m["fast_policies_mjx_fast"], ""),
             ("fast-trained", "Gymnasium", m["fast_policies_gymnasium"],
-             f"transfer {'yes' if m['transfer_pass'] else 'NO'}"),
-            ("gym-trained", "MJX gym", m["gym_policies_mjx_gym"], ""),
-            ("gym-trained", "Gymnasium", m["gym_policies_gymnasium"], f"task {'yes' if m['task_pass'] else 'NO'}")]
+             f"transfer {'yes' if m['transfer_pass'] else 'NO'}")]
+    if judged:
+      rows += [("gym-trained", "MJX gym", m["gym_policies_mjx_gym"], ""),
+               ("gym-trained", "Gymnasium", m["gym_policies_gymnasium"], f"task {'yes' if m['task_pass'] else 'NO'}")]
     for who, where, stat, verdict in rows:
       lines.append(f"| {mode} | {who} | {where} | {_cell(stat['return'])} | {_cell(stat['constraint'])} | {verdict} |")
     for who, key in (("fast-trained", "fast_gymnasium"), ("gym-trained", "gym_gymnasium")):
+      if key not in m["over_runs"]:
+        continue
       stat = m["over_runs"][key]
       runs = ", ".join(f"{r['return']:.0f} / {r['constraint']:.1f}" for r in m["per_run"][key])
       lines.append(f"| {mode} | {who}, over runs ({runs}) | Gymnasium | {_cell(stat['return'])} | "
                    f"{_cell(stat['constraint'])} | |")
-  lines += ["", f"Gate: {'PASS' if result['pass'] else 'FAIL'}", ""]
+  if judged:
+    lines += ["", f"Gate: {'PASS' if result['pass'] else 'FAIL'}", ""]
+  else:
+    transfer = all(m["transfer_pass"] for m in result["modes"].values())
+    lines += ["", f"Gate: not judged (transfer only: {'holds' if transfer else 'FAILS'} in "
+              f"{'both modes' if transfer else 'a mode'}; the task test needs a gym-trained side)", ""]
   return "\n".join(lines)
 
 
@@ -321,7 +340,7 @@ def rejudge(path: str, tolerance: float) -> int:
 
   with open(path) as f:
     doc = json.load(f)
-  result = gate(doc["played"]["fast"], doc["played"]["gym"], tolerance)
+  result = gate(doc["played"]["fast"], doc["played"].get("gym"), tolerance)
   doc.update(result)
   table = markdown(doc["env"], result)
   outputs.write_json(path, doc)
@@ -364,19 +383,21 @@ def main(argv: list[str] | None = None) -> int:
                                   "seeds": list(seeds), "episodes_per_seed": args.episodes, "sweeps": docs,
                                   "device": metadata.device_name(), "commit": metadata.git_commit()})
     return 0
-  if not (args.fast and args.gym and args.out):
-    parser.error("--fast, --gym and --out are needed (or --rejudge OUT.json)")
+  if not (args.fast and args.out):
+    parser.error("--fast and --out are needed, with --gym for the task test (or --rejudge OUT.json)")
   try:
     seeds = grid.parse_seeds("--seeds", args.seeds)
     if args.episodes < 1:
       raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
-    fast_config, gym_config = side_config(args.fast, "--fast"), side_config(args.gym, "--gym")
+    fast_config = side_config(args.fast, "--fast")
+    gym_config = side_config(args.gym, "--gym") if args.gym else None
     point = None if args.fast_point is None else parse_point(args.fast_point)
     fast_runs = None if point is None else [select_runs(folder, point) for folder in args.fast]
-    if fast_config.physics == "gym" or gym_config.physics != "gym":  # any cheaper profile may be gated
+    gym_physics = "gym" if gym_config is None else gym_config.physics
+    if fast_config.physics == "gym" or gym_physics != "gym":  # any cheaper profile may be gated
       raise ValueError(f"--fast must be a sweep under a cheaper profile (fast, a candidate) and --gym a physics=gym "
-                       f"one; got {fast_config.physics!r} and {gym_config.physics!r}")
-    if (fast_config.env, fast_config.algo) != (gym_config.env, gym_config.algo):
+                       f"one; got {fast_config.physics!r} and {gym_physics!r}")
+    if gym_config is not None and (fast_config.env, fast_config.algo) != (gym_config.env, gym_config.algo):
       raise ValueError(f"the sweeps differ in task or algorithm: {fast_config.env}/{fast_config.algo} vs "
                        f"{gym_config.env}/{gym_config.algo}")
   except ValueError as error:
@@ -387,17 +408,18 @@ def main(argv: list[str] | None = None) -> int:
   print(f"fidelity gate for {fast_config.env} ({fast_config.algo}): seeds {list(seeds)} x {args.episodes} episodes",
         flush=True)
   fast = play_side(args.fast, seeds, args.episodes, runs=fast_runs)
-  gym = play_side(args.gym, seeds, args.episodes)
+  gym = play_side(args.gym, seeds, args.episodes) if args.gym else None
   result = gate(fast, gym, args.tolerance)
   table = markdown(fast_config.env, result)
   one = lambda folders: folders[0] if len(folders) == 1 else folders  # one sweep per side: as before
-  doc = {"env": fast_config.env, "algo": fast_config.algo, "fast_sweep": one(args.fast), "gym_sweep": one(args.gym),
-         "fast_point": args.fast_point, "fast_runs": fast["run_indices"], "gym_runs": gym["run_indices"],
-         "played": {name: _episodes_doc(played) for name, played in (("fast", fast), ("gym", gym))},
+  sides = (("fast", fast),) if gym is None else (("fast", fast), ("gym", gym))
+  doc = {"env": fast_config.env, "algo": fast_config.algo, "fast_sweep": one(args.fast),
+         "gym_sweep": one(args.gym) if args.gym else None, "fast_point": args.fast_point,
+         "fast_runs": fast["run_indices"], "gym_runs": None if gym is None else gym["run_indices"],
+         "played": {name: _episodes_doc(played) for name, played in sides},
          "seeds": list(seeds), "episodes_per_seed": args.episodes, "gymnasium_physics": "shipped",
          "interval": "normal 95% bootstrap over the pooled episodes", **result,
-         "training": {"fast": {"wall_s": fast["wall_s"], "device": fast["device"]},
-                      "gym": {"wall_s": gym["wall_s"], "device": gym["device"]}},
+         "training": {name: {"wall_s": played["wall_s"], "device": played["device"]} for name, played in sides},
          "wall_s": time.perf_counter() - t0, "device": metadata.device_name(), "commit": metadata.git_commit(),
          "versions": metadata.versions()}
   outputs.write_json(args.out + ".json", doc)

@@ -63,6 +63,22 @@ def test_policies_that_learned_less_fail_the_task_test_though_they_transfer():
   assert not any(m["task_pass"] for m in over["modes"].values())
 
 
+def test_without_a_gym_trained_side_only_transfer_is_judged():
+  kept = fidelity.gate(_played([1550, 1600, 1650], [79, 80, 81]), None, num_bootstrap=200)
+  assert kept["pass"] is None
+  assert all(m["transfer_pass"] and m["task_pass"] is None and m["pass"] is None for m in kept["modes"].values())
+  assert all("gym_gymnasium" not in m["over_runs"] for m in kept["modes"].values())
+  table = fidelity.markdown("probe-speed", kept)
+  assert "| gym-trained" not in table and "Gate: not judged (transfer only: holds in both modes;" in table
+  gap = fidelity.gate(_played([1550, 1600, 1650], [70, 71, 72], gym_cost_scale=1.12), None, num_bootstrap=200)
+  assert not any(m["transfer_pass"] for m in gap["modes"].values())
+  assert "transfer only: FAILS in a mode" in fidelity.markdown("probe-speed", gap)
+  # with the gym side the same fast side gets the full verdict, and its transfer numbers are the same
+  full = fidelity.gate(_played([1550, 1600, 1650], [79, 80, 81]), GYM_TRAINED, num_bootstrap=200)
+  assert full["pass"] is True and "Gate: PASS" in fidelity.markdown("probe-speed", full)
+  assert full["modes"]["stochastic"]["gymnasium_minus_mjx_fast"] == kept["modes"]["stochastic"]["gymnasium_minus_mjx_fast"]
+
+
 @pytest.mark.parametrize("device, name, verdict", [
     ("cpu-2core", "hopper-speed", True), ("cpu-2core", "swimmer-speed", True),
     ("cpu-2core", "ant-speed-candidate", False), ("cpu-2core", "walker2d-speed-candidate", False),
