@@ -36,7 +36,6 @@ from experiments.tables import build_sensitivity, build_table4, build_thresholds
 from focops_jax import compile_cache, interrupt, presets, xla_flags
 from focops_jax.algos import canonical_name
 
-DEFAULT_SAMPLES = 1_000_000
 PROG = "python -m experiments.paper"
 
 
@@ -49,7 +48,8 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
   parser.add_argument("--envs", nargs="*", default=None, help="tasks (default: the paper's for the study)")
   parser.add_argument("--seeds", type=int, default=10)
   parser.add_argument("--samples", type=float, default=None,
-                      help="samples per run (default 1e6, or the --config file's total_samples)")
+                      help="samples per run (default: the --config file's total_samples, else 1e6 on the speed "
+                           "tasks and 1e7 on the circle tasks, where 1e6 does not learn the circle)")
   parser.add_argument("--values", type=float, nargs="*", default=None,
                       help="table5-8: the grid's values (default the paper's)")
   parser.add_argument("--out", default="results/paper", help="study root: sweeps/ and the figures/tables")
@@ -98,8 +98,8 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
       file_values = presets.read_config_file(args.config)
     except ValueError as error:
       parser.error(str(error))
-  samples = args.samples if args.samples is not None else file_values.get("total_samples", DEFAULT_SAMPLES)
-  if args.seeds < 1 or samples <= 0 or not float(samples).is_integer():
+  samples = args.samples if args.samples is not None else file_values.get("total_samples")  # None: per task
+  if args.seeds < 1 or (samples is not None and (samples <= 0 or not float(samples).is_integer())):
     parser.error("--seeds must be >= 1 and --samples a positive whole number")
   overrides = tuple(_parse_override(item, parser) for item in args.overrides)
   unknown = sorted({name for name, _ in overrides} - set(presets.FIELD_NAMES))
@@ -109,7 +109,7 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
     overrides += (("physics", args.physics),)
   default_envs = SPEED_TASKS + CIRCLE_TASKS if args.study == "figure1" else SPEED_TASKS
   envs = tuple(args.envs or default_envs)
-  scale = Scale(seeds=args.seeds, samples=int(samples), runs_per_group=args.runs_per_group,
+  scale = Scale(seeds=args.seeds, samples=None if samples is None else int(samples), runs_per_group=args.runs_per_group,
                 progress_every=args.progress_every, checkpoint_every=args.checkpoint_every,
                 config_overrides=overrides, config_file=args.config, grid_slices=args.grid_slices)
   try:

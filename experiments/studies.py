@@ -23,6 +23,18 @@ from focops_jax.thresholds import calibrated_thresholds
 SPEED_TASKS = ("ant-speed", "halfcheetah-speed", "hopper-speed", "humanoid-speed", "swimmer-speed",
                "walker2d-speed")
 CIRCLE_TASKS = ("ant-circle", "humanoid-circle")
+# Samples per run when a study is not told: the paper's 10^6 on the speed tasks (App. E, I). The supplement
+# states no budget for the circle tasks; at 10^6 (20 of G.2.2's 50,000-sample batches) no algorithm learns the
+# circle, at 10^7 FOCOPS does (ant-circle: return 0 -> 569 and still rising; results/README.md, "circle budget").
+PAPER_SAMPLES = 1_000_000
+CIRCLE_SAMPLES = 10_000_000
+
+
+def default_samples(env: str) -> int:
+  """The study budget of `env`: CIRCLE_SAMPLES on the circle tasks, the paper's PAPER_SAMPLES elsewhere."""
+  return CIRCLE_SAMPLES if env in CIRCLE_TASKS else PAPER_SAMPLES
+
+
 CONSTRAINED_ALGOS = ("ppo_lagrangian", "trpo_lagrangian", "cpo", "focops")
 ALGO_LABELS = {"ppo": "PPO", "ppo_lagrangian": "PPO-L", "trpo_lagrangian": "TRPO-L", "cpo": "CPO",
                "focops": "FOCOPS"}
@@ -49,7 +61,7 @@ class SweepSpec:
 @dataclasses.dataclass(frozen=True)
 class Scale:
   seeds: int = 10
-  samples: int = 1_000_000
+  samples: int | None = None   # samples per run; None: each task's `default_samples`
   runs_per_group: int | None = None
   progress_every: int = 10
   checkpoint_every: int = 25
@@ -61,6 +73,9 @@ class Scale:
   # (experiments/grid_slices.py) unless this is off.
   grid_slices: bool = True
 
+  def samples_for(self, env: str) -> int:
+    return default_samples(env) if self.samples is None else self.samples
+
 
 def study_config(spec: SweepSpec, scale: Scale):
   """The TrainConfig of `spec`'s sweep at `scale` (without a config file: `paper_config`, as always)."""
@@ -68,8 +83,9 @@ def study_config(spec: SweepSpec, scale: Scale):
   from focops_jax.config import paper_config
 
   if scale.config_file is None:
-    return paper_config(spec.env, algo=spec.algo, total_samples=scale.samples, **dict(scale.config_overrides))
-  flags = {**dict(scale.config_overrides), "algo": spec.algo, "total_samples": scale.samples}
+    return paper_config(spec.env, algo=spec.algo, total_samples=scale.samples_for(spec.env),
+                        **dict(scale.config_overrides))
+  flags = {**dict(scale.config_overrides), "algo": spec.algo, "total_samples": scale.samples_for(spec.env)}
   return presets.resolve(env=spec.env, config_file=scale.config_file, flags=flags).config
 
 
@@ -102,7 +118,8 @@ def run_specs(specs: Sequence[SweepSpec], root: str, scale: Scale, log: Callable
       os.makedirs(folder, exist_ok=True)
       # The same config.toml and provenance.json as `focops sweep` writes, so a study's sweep says what ran it.
       provenance.record_run(folder, config, study, {
-          "env": spec.env, "algo": spec.algo, "axes": axes, "seeds": list(seeds), "samples": scale.samples,
+          "env": spec.env, "algo": spec.algo, "axes": axes, "seeds": list(seeds),
+          "samples": scale.samples_for(spec.env),
           "runs_per_group": scale.runs_per_group, "config_overrides": dict(scale.config_overrides),
           **({"config_file": scale.config_file} if scale.config_file is not None else {})},
           program=program)
@@ -119,7 +136,7 @@ def run_specs(specs: Sequence[SweepSpec], root: str, scale: Scale, log: Callable
       log(f"{folder}: {found}")
       continue
     log(f"{folder}: {'resuming' if found == 'resume' else 'running'} {ALGO_LABELS[spec.algo]} on {spec.env}, "
-        f"{len(seeds)} seeds x {scale.samples:,} samples{' over ' + str(axes) if axes else ''}")
+        f"{len(seeds)} seeds x {scale.samples_for(spec.env):,} samples{' over ' + str(axes) if axes else ''}")
     run_sweep(config, axes, seeds, out_dir=folder, progress_every=scale.progress_every,
               runs_per_group=scale.runs_per_group, checkpoint_every=scale.checkpoint_every,
               resume=found == "resume", log=log)

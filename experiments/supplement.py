@@ -5,7 +5,8 @@ physics and in how much wall time, and the headline of Tables 5-8 beside the pap
 
 Reads every study root under the folder (`<root>/sweeps/*/sweep.json` and the tables built there); nothing is
 rerun. A (study, task) cell counts as done when every sweep it needs finished in one root at the paper's
-protocol (10 seeds, 10^6 samples a run, the paper's whole grid) on a model its physics profile still names
+protocol (10 seeds, 10^6 samples a run, the paper's whole grid; 10^7 on the circle tasks, studies.default_samples,
+as the paper states none for them) on a model its physics profile still names
 today: a sweep whose recorded `physics_profile` differs from what that profile means in this code (a `fast`
 candidate that later failed the fidelity gate) is "superseded", not done. A Table 4 cell also needs
 table4.json to hold a row of every algorithm built from its sweep (a "not run" row, or none, means the table
@@ -28,7 +29,6 @@ from experiments.sweep_results import read_json
 from focops_jax import metadata, outputs
 
 PROTOCOL_SEEDS = 10
-PROTOCOL_SAMPLES = 1_000_000
 STUDY_LABELS = {"thresholds": "App. E thresholds (PPO)", "figure1": "Figure 1 (4 constrained algorithms)",
                 "table4": "Table 4", "figure3": "Figure 3", "table5": "Table 5 (FOCOPS, λ)",
                 "table6": "Table 6 (FOCOPS, ν_max)", "table7": "Table 7 (PPO-L, ν_max)",
@@ -64,6 +64,7 @@ class Cell:
   sweeps: tuple[str, ...] = ()
   sweep_walls: tuple[float, ...] = ()  # per sweep, every segment of a resumed one
   sweep_devices: tuple[str, ...] = ()  # per sweep, the device it ran on
+  samples: int = 0                     # per run, the least of the cell's sweeps
 
   @property
   def wall_s(self) -> float:
@@ -89,7 +90,16 @@ class Cell:
       return f"✓ {self.where}, {self.wall_s:,.0f} s"
     if self.status == "superseded":
       return f"superseded physics ({self.where})"
-    return f"{self.seeds} seeds ({self.where})"
+    budget = "" if self.samples >= studies.default_samples(self.task) else f", {_samples_text(self.samples)} samples"
+    return f"{self.seeds} seeds{budget} ({self.where})"
+
+
+def _samples_text(samples: int) -> str:
+  """10**6 -> "10⁶"; other counts with thousands separators."""
+  power = len(str(samples)) - 1
+  if samples == 10 ** power:
+    return "10" + str(power).translate(str.maketrans("0123456789", "⁰¹²³⁴⁵⁶⁷⁸⁹"))
+  return f"{samples:,}"
 
 
 def _short_device(name: str) -> str:
@@ -110,7 +120,9 @@ def _physics_current(manifest: dict[str, Any]) -> bool:
 
 
 def _full_protocol(study: str, manifest: dict[str, Any]) -> bool:
-  if len(manifest.get("seeds", ())) < PROTOCOL_SEEDS or manifest["config"]["total_samples"] < PROTOCOL_SAMPLES:
+  config = manifest["config"]
+  if (len(manifest.get("seeds", ())) < PROTOCOL_SEEDS
+      or config["total_samples"] < studies.default_samples(config["env"])):
     return False
   if study in SENSITIVITY:
     _, axis, values, _ = SENSITIVITY[study]
@@ -139,7 +151,7 @@ def _cell_in(root: str, study: str, task: str) -> Cell | None:
   return Cell(study, task, status, root, "/".join(physics),
               min(len(m.get("seeds", ())) for m in manifests),
               tuple(os.path.relpath(spec.folder(root), os.path.dirname(root)) for spec in specs), walls,
-              tuple(m["device"] for m in manifests))
+              tuple(m["device"] for m in manifests), min(int(m["config"]["total_samples"]) for m in manifests))
 
 
 RANK = {"done": 0, "partial": 1, "superseded": 2}
@@ -308,10 +320,12 @@ def plot_grid_points(points: Sequence[GridPoint], path: str) -> None:
 
 def markdown(cells: Sequence[Cell]) -> str:
   by_key = {(c.study, c.task): c for c in cells}
-  lines = [f"The supplement at the paper's protocol ({PROTOCOL_SEEDS} seeds × 10⁶ samples a run, the whole grid): "
+  lines = [f"The supplement at the paper's protocol ({PROTOCOL_SEEDS} seeds × 10⁶ samples a run, the whole grid; "
+           f"{_samples_text(studies.CIRCLE_SAMPLES)} on the circle tasks, which the paper gives no budget for): "
            "✓ card, physics profile, wall time of the cell's sweeps (compile and every resumed segment "
            "included; the PPO normaliser counted once, under App. E; a Figure 1 sweep read out of a Tables 5–8 grid "
-           "counts none: the grid's cell counts it); \"N seeds\" a smaller run; \"superseded\" "
+           "counts none: the grid's cell counts it); \"N seeds\" a smaller run (\", 10⁶ samples\" where its budget "
+           "is short of the protocol's); \"superseded\" "
            "a model its profile no longer names; — not run. Built by `python -m experiments.supplement results`.",
            "", "| study | " + " | ".join(TASKS) + " |", "|---|" + "---|" * len(TASKS)]
   for study, label in STUDY_LABELS.items():
@@ -370,7 +384,8 @@ def build(results_dir: str) -> str:
   if points:
     plot_grid_points(points, os.path.join(results_dir, "supplement.png"))
   outputs.write_json(os.path.join(results_dir, "supplement.json"),
-                     {"protocol": {"seeds": PROTOCOL_SEEDS, "samples": PROTOCOL_SAMPLES},
+                     {"protocol": {"seeds": PROTOCOL_SEEDS, "samples": studies.PAPER_SAMPLES,
+                                   "circle_samples": studies.CIRCLE_SAMPLES},
                       "cells": [{**dataclasses.asdict(c), "device": c.device, "wall_s": c.wall_s} for c in cells],
                       "grid_points": [{**dataclasses.asdict(p), "covers_paper": p.covers_paper} for p in points]})
   return text

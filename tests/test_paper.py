@@ -170,6 +170,15 @@ def test_a_ratio_of_seed_means_resamples_each_side_and_ignores_seeds_without_an_
   assert np.isnan(point) and np.isnan(draws).all()
 
 
+def test_a_study_budget_is_the_papers_on_the_speed_tasks_and_ten_times_it_on_the_circle_tasks():
+  speed = studies.SweepSpec("hopper-speed", "focops", "default")
+  circle = studies.SweepSpec("ant-circle", "cpo", "default")
+  assert studies.study_config(speed, studies.Scale()).total_samples == 1_000_000
+  assert studies.study_config(circle, studies.Scale()).total_samples == 10_000_000
+  # --samples (or a config file's total_samples) is every task's
+  assert studies.study_config(circle, studies.Scale(samples=2_000_000)).total_samples == 2_000_000
+
+
 def test_an_unknown_study_input_fails_with_a_message(tmp_path, capsys):
   with pytest.raises(SystemExit):
     paper.main(["figure1", "--seeds", "0"])

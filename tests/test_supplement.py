@@ -64,6 +64,18 @@ def test_a_cell_is_done_only_at_the_protocol_on_todays_model(tmp_path):
   assert _cell(tmp_path / "results", "table6").status == "done"
 
 
+def test_a_circle_cell_needs_its_own_budget():
+  manifest = {"seeds": list(range(10)), "config": {"env": "ant-circle", "total_samples": 1_000_000}}
+  assert not supplement._full_protocol("figure1", manifest)
+  assert supplement._full_protocol("figure1", {**manifest, "config": {"env": "ant-circle", "total_samples": 10**7}})
+  assert supplement._full_protocol("figure1", {**manifest, "config": {"env": "ant-speed", "total_samples": 10**6}})
+  short = supplement.Cell("figure1", "ant-circle", "partial", physics="gym", seeds=3, sweep_devices=("CPU x",),
+                          samples=1_000_000)
+  assert short.text() == "3 seeds, 10⁶ samples (CPU, gym)"
+  assert dataclasses.replace(short, samples=10**7).text() == "3 seeds (CPU, gym)"
+  assert supplement._samples_text(2_500_000) == "2,500,000"
+
+
 def test_the_best_root_wins_and_the_readme_block_is_replaced(tmp_path):
   results = tmp_path / "results"
   for root, seeds in (("a-cpu", [0, 1, 2]), ("b-gpu", list(range(10)))):
@@ -75,7 +87,8 @@ def test_the_best_root_wins_and_the_readme_block_is_replaced(tmp_path):
   text = supplement.build(str(results))
   begin, end = supplement.README_BEGIN, supplement.README_END
   assert (tmp_path / "README.md").read_text() == f"intro\n{begin}\n{text}{end}\nrest\n"
-  assert json.load(open(results / "supplement.json"))["protocol"] == {"seeds": 10, "samples": 1_000_000}
+  assert json.load(open(results / "supplement.json"))["protocol"] == {"seeds": 10, "samples": 1_000_000,
+                                                                     "circle_samples": 10_000_000}
   with pytest.raises(SystemExit):
     supplement.main([str(tmp_path / "nowhere")])
 
