@@ -87,16 +87,30 @@ def check_writable(path: str, device: str | None = None) -> None:
   _refuse_other_device(path, _read(path), device or device_name())
 
 
+def with_physics_model(row: dict[str, Any]) -> dict[str, Any]:
+  """The row with `physics_model`: what its `physics` names for its task in this code (outputs.physics_profile),
+  so the row still says which model it timed after a task's `fast` changes (a candidate failing its gate).
+  Rows of brax's anchors and of non-MJX envs have none."""
+  from focops_jax.outputs import physics_profile
+
+  if "physics" not in row or row["physics"] == "brax" or "physics_model" in row:
+    return row
+  model = physics_profile({"env": row.get("env"), "physics": row["physics"]})
+  return row if model is None else {**row, "physics_model": model}
+
+
 def merge_rows(path: str, new_rows: Iterable[dict[str, Any]], *, device: str | None = None,
-               commit: str | None = None, package_versions: dict[str, str] | None = None) -> dict[str, Any]:
+               commit: str | None = None, package_versions: dict[str, str] | None = None,
+               describe_physics: bool = True) -> dict[str, Any]:
   """Add rows to the device's results file, replacing earlier rows with the same key. Each row keeps the
-  commit that measured it; the document's device, commit and versions are the latest writer's (this
-  process's unless given, e.g. when importing another machine's file: see `import_results`)."""
+  commit that measured it and (`describe_physics`: rows measured by this process) the model its physics
+  profile named then; the document's device, commit and versions are the latest writer's (this process's
+  unless given, e.g. when importing another machine's file: see `import_results`)."""
   doc = _read(path)
   device = device or device_name()
   _refuse_other_device(path, doc, device)
   commit = commit or git_commit()
-  new_rows = [{"commit": commit, **r} for r in new_rows]
+  new_rows = [{"commit": commit, **(with_physics_model(r) if describe_physics else r)} for r in new_rows]
   new_keys = {row_key(r) for r in new_rows}
   rows = [r for r in doc.get("rows", []) if row_key(r) not in new_keys]
   doc.update(device=device, commit=commit, versions=package_versions or versions(), rows=rows + new_rows)
@@ -112,7 +126,7 @@ def import_results(src: str, results_dir: str = RESULTS_DIR) -> str:
     raise ValueError(f"{src} is not a results file (needs 'device' and non-empty 'rows')")
   path = results_path(doc["device"], results_dir)
   merge_rows(path, doc["rows"], device=doc["device"], commit=doc.get("commit", "unknown"),
-             package_versions=doc.get("versions", {}))
+             package_versions=doc.get("versions", {}), describe_physics=False)  # as measured there
   return path
 
 

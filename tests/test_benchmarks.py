@@ -75,6 +75,25 @@ def test_rows_with_task_overrides_or_tags_are_kept_apart(tmp_path):
   assert all(r["commit"] for r in rows)  # each row names the commit that measured it
 
 
+def test_a_measured_row_names_the_model_its_physics_profile_meant_and_an_imported_one_keeps_its_own(tmp_path):
+  from focops_jax.outputs import physics_profile
+
+  path = str(tmp_path / "r.json")
+  row = dict(kind="env_only", env="hopper-speed", num_envs=1, num_runs=1, unroll_length=5, steps_per_sec=1.0)
+  results_io.merge_rows(path, [dict(row, physics="fast"), dict(row, physics="gym"),
+                               dict(row, env="brax-hopper", kind="brax_env_only", physics="brax"), dict(row, env="x")])
+  by_env = {(r["env"], r.get("physics")): r for r in json.load(open(path))["rows"]}
+  fast = by_env[("hopper-speed", "fast")]["physics_model"]
+  assert fast == physics_profile({"env": "hopper-speed", "physics": "fast"}) and fast["integrator"] == "euler"
+  assert by_env[("hopper-speed", "gym")]["physics_model"]["name"] == "gym"
+  assert "physics_model" not in by_env[("brax-hopper", "brax")] and "physics_model" not in by_env[("x", None)]
+  # another machine's file is merged as it was measured: no model is made up for its old rows
+  src = tmp_path / "old.json"
+  src.write_text(json.dumps(dict(device="NVIDIA H100 80GB HBM3", commit="abc1234", rows=[dict(row, physics="fast")])))
+  imported = json.load(open(results_io.import_results(str(src), str(tmp_path / "results"))))["rows"]
+  assert "physics_model" not in imported[0]
+
+
 def test_import_results_files_rows_under_the_source_device(tmp_path):
   src = tmp_path / "from-gpu.json"
   row = dict(kind="env_only", env="x", num_envs=1, num_runs=1, unroll_length=5, steps_per_sec=1.0)
