@@ -240,7 +240,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                 config_overrides=tuple(overrides.items()))
           studies.run_specs([spec], args.out, scale, study="nu_feedback")
     except interrupt.Stopped as stopped:
-      print(f"experiments.nu_feedback: stopped on a signal at {stopped.where}; run it again to go on",
+      print(f"experiments.nu_feedback: stopped {interrupt.reason()} at {stopped.where}; run it again to go on",
             file=sys.stderr)
       return interrupt.EXIT_STOPPED
   thresholds = {env: env_registry.default_cost_threshold(env) for env in args.envs}

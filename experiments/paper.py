@@ -141,7 +141,7 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
       with interrupt.graceful():  # SIGTERM / Ctrl-C: the sweep in flight checkpoints, the study stops
         run_specs(needed, args.out, scale, study=args.study, program=prog)
     except interrupt.Stopped as stopped:
-      print(f"{_name(prog)} {args.study}: stopped on a signal at {stopped.where}; run the same command "
+      print(f"{_name(prog)} {args.study}: stopped {interrupt.reason()} at {stopped.where}; run the same command "
             "again to go on", file=sys.stderr, flush=True)
       return interrupt.EXIT_STOPPED
     except multihost.PeerLost as lost:  # ended at once: JAX's own shutdown would wait for the lost process

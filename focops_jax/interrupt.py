@@ -8,11 +8,18 @@ action, so a second signal ends the process at once (losing only what came after
 
 Handlers can only be installed from the main thread; elsewhere `graceful()` leaves them alone, and whoever
 runs training loops in threads calls `request()` from its own handler.
+
+A time limit known in advance (a batch job's, a machine lent for ten minutes) is `FOCOPS_STOP_AFTER=SECONDS`:
+the job's engine (focops_jax/runner.py) requests the same stop after the chunk whose successor would end past
+that many seconds from the job's start, its compile included (the last chunk's time is the estimate), so the stop lands before the
+limit instead of losing the chunk a late signal would have waited for.
 """
 
 from __future__ import annotations
 
 import contextlib
+import math
+import os
 import signal
 import sys
 import threading
@@ -20,8 +27,10 @@ from collections.abc import Iterator
 
 EXIT_STOPPED = 4  # stopped by a signal after checkpointing: `--resume` continues from where it stopped
 SIGNALS = (signal.SIGTERM, signal.SIGINT)
+DEADLINE_VAR = "FOCOPS_STOP_AFTER"
 
 _requested = threading.Event()
+_reason = ["on a signal"]
 
 
 class Stopped(Exception):
@@ -37,12 +46,34 @@ def requested() -> bool:
   return _requested.is_set()
 
 
-def request() -> None:
+def request(reason: str = "on a signal") -> None:
+  if not _requested.is_set():
+    _reason[0] = reason
   _requested.set()
 
 
 def clear() -> None:
-  _requested.clear()
+  _requested.clear()  # the reason stays readable (a command words its stop after `graceful()` has cleared)
+
+
+def reason() -> str:
+  """Why the stop was requested, as the commands word it ("stopped on a signal at ..."): "on a signal", or
+  the deadline's "at the FOCOPS_STOP_AFTER time limit"."""
+  return _reason[0]
+
+
+def deadline_s() -> float | None:
+  """FOCOPS_STOP_AFTER: the seconds from a job's start by which it should have stopped; None if unset."""
+  text = os.environ.get(DEADLINE_VAR, "").strip()
+  if not text:
+    return None
+  try:
+    value = float(text)
+  except ValueError:
+    raise ValueError(f"{DEADLINE_VAR}={text!r}: not a number of seconds") from None
+  if not (value > 0 and math.isfinite(value)):
+    raise ValueError(f"{DEADLINE_VAR}={text!r}: must be a positive number of seconds")
+  return value
 
 
 def _handler(signum: int, frame) -> None:  # noqa: ARG001  (signal handler signature)

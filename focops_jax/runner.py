@@ -18,6 +18,7 @@ A sweep drives one segment per group of runs (`axis=1`: metrics are [runs, itera
 from __future__ import annotations
 
 import dataclasses
+import sys
 import time
 from typing import Any, Callable, Literal, Mapping, Sequence
 
@@ -71,16 +72,20 @@ class Run:
 
   def __init__(self, checkpoints: checkpoint.Checkpointer | None, identity: Mapping[str, Any],
                checkpoint_every: int, *, to_host: Callable[[Any], Any] | None = None,
-               stop_requested: Callable[[], bool] = interrupt.requested, writer: bool = True):
+               stop_requested: Callable[[], bool] = interrupt.requested, writer: bool = True,
+               deadline_s: float | None = None):
     """Several processes (focops_jax/multihost.py): every one drives the same chunks and comes to every
     save, where `to_host` (a collective) makes the state whole; the `writer` (process 0) alone has
-    `checkpoints` and writes. `stop_requested` is asked after each chunk (by all of them at once)."""
+    `checkpoints` and writes. `stop_requested` is asked after each chunk (by all of them at once).
+    `deadline_s` (default: FOCOPS_STOP_AFTER, interrupt.deadline_s): request the stop after the chunk whose
+    successor would end past that many seconds of this process's job."""
     self.checkpoints = checkpoints if checkpoint_every > 0 else None
     self.identity = dict(identity)
     self.checkpoint_every = checkpoint_every
     self.to_host, self.stop_requested = to_host, stop_requested
     self.saving = checkpoint_every > 0 and (self.checkpoints is not None or not writer)
     self.last_saved_step: int | None = None
+    self.deadline_s = interrupt.deadline_s() if deadline_s is None else deadline_s
     self.t0 = time.perf_counter()
     # Seconds of the earlier processes up to the checkpoint resumed from (time a killed process spent past
     # its last checkpoint is redone here, so not counted); None: a checkpoint from before it was recorded.
@@ -110,10 +115,12 @@ class Run:
     was requested; a stop ends the segment, unless it is the job's `final` one and already complete."""
     chunks, saved, done = list(history), first, first
     for start in range(first, total, chunk):
+      began = time.perf_counter()
       state, metrics = step(state)
       metrics = jax.device_get(metrics)
       chunks.append(metrics)
       done = start + chunk
+      self._check_deadline(time.perf_counter() - began, done < total)
       current = outputs.concat_metrics(chunks, axis)
       if on_chunk(Chunk(state=state, metrics=metrics, history=current, start=start, done=done, saved=saved)) is False:
         return Segment(state=state, history=current, done=done, end="halted", saved=saved)
@@ -126,6 +133,16 @@ class Run:
         return Segment(state=state, history=current, done=done, end="stopped", saved=saved)
     current = outputs.concat_metrics(chunks, axis) if chunks else {}
     return Segment(state=state, history=current, done=done, end="finished", saved=saved)
+
+  def _check_deadline(self, chunk_s: float, more: bool) -> None:
+    """A stop request (as a signal's: every process of a job agrees on it) when the next chunk, taking as
+    long as this one, would end past the deadline."""
+    if self.deadline_s is None or not more or interrupt.requested():
+      return
+    if self.seconds() + chunk_s > self.deadline_s:
+      print(f"{interrupt.DEADLINE_VAR}={self.deadline_s:g}: after {self.seconds():.0f} s the next chunk (about "
+            f"{chunk_s:.0f} s) would end past it: stopping here with a checkpoint", file=sys.stderr, flush=True)
+      interrupt.request(f"at the {interrupt.DEADLINE_VAR} time limit")
 
   def save(self, state: Any, step: int, history: Mapping[str, Any], meta: Mapping[str, Any]) -> None:
     if self.to_host is not None:

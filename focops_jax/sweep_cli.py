@@ -302,7 +302,7 @@ def sweep(plan: SweepPlan) -> int:
                        on_progress=on_progress)
   except interrupt.Stopped as stopped:
     display.close()
-    print(f"focops sweep: stopped on a signal at {stopped.where}", file=sys.stderr, flush=True)
+    print(f"focops sweep: stopped {interrupt.reason()} at {stopped.where}", file=sys.stderr, flush=True)
     return interrupt.EXIT_STOPPED
   except multihost.PeerLost as lost:  # ended at once: JAX's own shutdown would wait for the lost process
     display.close()

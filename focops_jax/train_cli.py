@@ -303,7 +303,7 @@ def train(plan: TrainPlan) -> int:
              if run.checkpoints is not None else "no checkpoint (--checkpoint-every 0): a rerun with --force "
              "starts over")
     run.close()
-    print(f"focops train: stopped on a signal at iteration {segment.done} of {total}: {run_dir}/metrics.csv "
+    print(f"focops train: stopped {interrupt.reason()} at iteration {segment.done} of {total}: {run_dir}/metrics.csv "
           f"holds the iterations so far; {where}", file=sys.stderr, flush=True)
     return interrupt.EXIT_STOPPED
   all_metrics = segment.history

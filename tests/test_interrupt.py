@@ -36,3 +36,41 @@ def test_graceful_clears_a_stale_request_and_installs_nothing_off_the_main_threa
   thread.start()
   thread.join()
   assert seen["handler"] is before
+
+
+def test_a_deadline_stops_a_job_before_the_chunk_that_would_end_past_it(monkeypatch, capsys):
+  import time
+
+  from focops_jax import runner
+
+  def step(state):
+    time.sleep(0.1)
+    return state + 1, {"x": [state]}
+
+  with interrupt.graceful():
+    run = runner.Run(None, {"kind": "test"}, 0, deadline_s=0.55)
+    segment = run.drive(step, 0, total=20, chunk=1, on_chunk=lambda c: None, snapshot=lambda d, h: (d, h, {}))
+    # 0.1 s a chunk: the 6th would end past 0.55 s (fewer where a loaded machine makes the chunks slower)
+    assert segment.end == "stopped" and 1 <= segment.done <= 5
+    assert run.seconds() < 0.6  # stopped before the limit, not one chunk after it
+  assert interrupt.reason() == "at the FOCOPS_STOP_AFTER time limit"
+  assert "would end past it: stopping here with a checkpoint" in capsys.readouterr().err
+  # no deadline, or a job that ends in time: every chunk runs
+  with interrupt.graceful():
+    for deadline in (None, 60.0):
+      monkeypatch.delenv("FOCOPS_STOP_AFTER", raising=False)
+      run = runner.Run(None, {"kind": "test"}, 0, deadline_s=deadline)
+      assert run.drive(step, 0, total=4, chunk=1, on_chunk=lambda c: None,
+                       snapshot=lambda d, h: (d, h, {})).end == "finished"
+  interrupt.request()
+  assert interrupt.reason() == "on a signal"  # a signal's stop is worded as before
+  interrupt.clear()
+
+
+@pytest.mark.parametrize("value, message", [("ten", "not a number"), ("-5", "positive"), ("inf", "positive")])
+def test_a_bad_deadline_is_named(monkeypatch, value, message):
+  monkeypatch.setenv("FOCOPS_STOP_AFTER", value)
+  with pytest.raises(ValueError, match=f"FOCOPS_STOP_AFTER='{value}': .*{message}"):
+    interrupt.deadline_s()
+  monkeypatch.setenv("FOCOPS_STOP_AFTER", "530")
+  assert interrupt.deadline_s() == 530.0
