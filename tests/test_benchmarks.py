@@ -280,3 +280,25 @@ def test_results_table_benchmark_times_both_writers_and_they_write_the_same_rows
   texts = [gzip.decompress((tmp_path / f"{name}.csv.gz").read_bytes()).decode().splitlines()
            for name in ("rewrite", "append")]
   assert len(texts[0]) == 1 + 3 * 10 and texts[0] == texts[1]  # one block: the same rows in the same order
+
+
+def test_the_coverage_matrix_counts_todays_models_and_is_current():
+  from benchmarks import coverage
+  from focops_jax.outputs import physics_profile
+
+  row = dict(kind="env_only", num_envs=1024, num_runs=1, actions="fresh", steps_per_sec=5.0)
+  cells = coverage.matrix([
+      dict(row, env="walker2d-speed", physics="candidate2"),           # walker2d's fast today, by its name
+      dict(row, env="halfcheetah-speed", physics="fast"),              # its rejected candidate: fast is gym now
+      dict(row, env="hopper-speed", physics="gym", actions="fixed"),   # an older fixed-action row: left out
+      dict(row, env="hopper-speed", physics="fast", num_envs=4096,
+           physics_model=physics_profile({"env": "hopper-speed", "physics": "fast"})),
+      dict(row, env="ant-speed", physics="fast",                       # a recorded model fast no longer is
+           physics_model=physics_profile({"env": "ant-speed", "physics": "candidate"})),
+      dict(row, kind="brax_env_only", env="brax-ant", physics="brax", num_envs=1)])
+  assert cells == {("walker2d-speed", "fast"): {1024: 5.0}, ("hopper-speed", "fast"): {4096: 5.0},
+                   ("brax-ant", "brax"): {1: 5.0}}
+  assert ("halfcheetah-speed", "fast") not in coverage.needed() and ("humanoid-speed", "gym") in coverage.needed()
+  with open(coverage.OUT) as f:
+    assert f.read() == coverage.markdown(coverage.device_files()), \
+        "benchmarks/coverage.md is stale: rerun python -m benchmarks.coverage"
