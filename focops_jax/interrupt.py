@@ -11,8 +11,9 @@ runs training loops in threads calls `request()` from its own handler.
 
 A time limit known in advance (a batch job's, a machine lent for ten minutes) is `FOCOPS_STOP_AFTER=SECONDS`:
 the job's engine (focops_jax/runner.py) requests the same stop after the chunk whose successor would end past
-that many seconds from the job's start, its compile included (the last chunk's time is the estimate), so the stop lands before the
-limit instead of losing the chunk a late signal would have waited for.
+that many seconds from the process's start (`process_seconds`: a study's later sweeps count its earlier ones;
+the last chunk's time is the estimate), so the stop lands before the limit instead of losing the chunk a late
+signal would have waited for.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import os
 import signal
 import sys
 import threading
+import time
 from collections.abc import Iterator
 
 EXIT_STOPPED = 4  # stopped by a signal after checkpointing: `--resume` continues from where it stopped
@@ -30,6 +32,7 @@ SIGNALS = (signal.SIGTERM, signal.SIGINT)
 DEADLINE_VAR = "FOCOPS_STOP_AFTER"
 
 _requested = threading.Event()
+_START = time.perf_counter()  # this module is imported as a command starts
 _reason = ["on a signal"]
 
 
@@ -62,8 +65,13 @@ def reason() -> str:
   return _reason[0]
 
 
+def process_seconds() -> float:
+  """Seconds since the process started (since this module was imported, at a command's start)."""
+  return time.perf_counter() - _START
+
+
 def deadline_s() -> float | None:
-  """FOCOPS_STOP_AFTER: the seconds from a job's start by which it should have stopped; None if unset."""
+  """FOCOPS_STOP_AFTER: the seconds from the process's start by which it should have stopped; None if unset."""
   text = os.environ.get(DEADLINE_VAR, "").strip()
   if not text:
     return None

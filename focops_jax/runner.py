@@ -78,7 +78,7 @@ class Run:
     save, where `to_host` (a collective) makes the state whole; the `writer` (process 0) alone has
     `checkpoints` and writes. `stop_requested` is asked after each chunk (by all of them at once).
     `deadline_s` (default: FOCOPS_STOP_AFTER, interrupt.deadline_s): request the stop after the chunk whose
-    successor would end past that many seconds of this process's job."""
+    successor would end past that many seconds of the process (`interrupt.process_seconds`)."""
     self.checkpoints = checkpoints if checkpoint_every > 0 else None
     self.identity = dict(identity)
     self.checkpoint_every = checkpoint_every
@@ -139,8 +139,9 @@ class Run:
     long as this one, would end past the deadline."""
     if self.deadline_s is None or not more or interrupt.requested():
       return
-    if self.seconds() + chunk_s > self.deadline_s:
-      print(f"{interrupt.DEADLINE_VAR}={self.deadline_s:g}: after {self.seconds():.0f} s the next chunk (about "
+    now = interrupt.process_seconds()
+    if now + chunk_s > self.deadline_s:
+      print(f"{interrupt.DEADLINE_VAR}={self.deadline_s:g}: after {now:.0f} s the next chunk (about "
             f"{chunk_s:.0f} s) would end past it: stopping here with a checkpoint", file=sys.stderr, flush=True)
       interrupt.request(f"at the {interrupt.DEADLINE_VAR} time limit")
 

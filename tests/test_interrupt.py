@@ -48,16 +48,17 @@ def test_a_deadline_stops_a_job_before_the_chunk_that_would_end_past_it(monkeypa
     return state + 1, {"x": [state]}
 
   with interrupt.graceful():
-    run = runner.Run(None, {"kind": "test"}, 0, deadline_s=0.55)
+    limit = interrupt.process_seconds() + 0.55  # the deadline counts from the process's start
+    run = runner.Run(None, {"kind": "test"}, 0, deadline_s=limit)
     segment = run.drive(step, 0, total=20, chunk=1, on_chunk=lambda c: None, snapshot=lambda d, h: (d, h, {}))
     # 0.1 s a chunk: the 6th would end past 0.55 s (fewer where a loaded machine makes the chunks slower)
     assert segment.end == "stopped" and 1 <= segment.done <= 5
-    assert run.seconds() < 0.6  # stopped before the limit, not one chunk after it
+    assert interrupt.process_seconds() < limit + 0.05  # stopped before the limit, not one chunk after it
   assert interrupt.reason() == "at the FOCOPS_STOP_AFTER time limit"
   assert "would end past it: stopping here with a checkpoint" in capsys.readouterr().err
   # no deadline, or a job that ends in time: every chunk runs
   with interrupt.graceful():
-    for deadline in (None, 60.0):
+    for deadline in (None, interrupt.process_seconds() + 60.0):
       monkeypatch.delenv("FOCOPS_STOP_AFTER", raising=False)
       run = runner.Run(None, {"kind": "test"}, 0, deadline_s=deadline)
       assert run.drive(step, 0, total=4, chunk=1, on_chunk=lambda c: None,
