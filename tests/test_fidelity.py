@@ -89,12 +89,15 @@ def test_without_a_gym_trained_side_only_transfer_is_judged():
     ("cpu-2core", "halfcheetah-speed-discounted_steps-6seeds", False),  # 3 more seeds a side: halfcheetah's fast is gym
     ("cpu-2core", "halfcheetah-speed-candidate2-discounted_steps", False),  # Newton 2 / 8 fails as well
     ("cpu-2core", "walker2d-speed-candidate-discounted_steps", False),  # today's estimator: transfer fails
-    ("cpu-2core", "walker2d-speed-candidate2-discounted_steps", True)])  # Newton 3 / 8: walker2d's fast
+    ("cpu-2core", "walker2d-speed-candidate2-discounted_steps", True),  # Newton 3 / 8: walker2d's fast
+    ("nvidia-h200", "ant-circle-candidate2-transfer", None)])  # transfer only: no gym-trained side at 10^7 yet
 def test_the_committed_evidence_gives_the_documented_verdicts(device, name, verdict):
   with open(os.path.join(ROOT, "results", device, "fidelity", f"{name}.json")) as f:
     doc = json.load(f)
-  result = fidelity.gate(doc["played"]["fast"], doc["played"]["gym"], doc["tolerance"])
+  result = fidelity.gate(doc["played"]["fast"], doc["played"].get("gym"), doc["tolerance"])
   assert result["pass"] is verdict is doc["pass"]
+  if verdict is None:  # what it does show: the policies keep the task in Gymnasium's model
+    assert all(m["transfer_pass"] for m in result["modes"].values())
 
 
 def test_a_grid_point_selects_its_runs_from_the_sweep_and_bad_points_are_named(tmp_path):
