@@ -14,6 +14,7 @@ fixed actions (the older ones) are left out: a robot at rest lets the solver sto
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 from typing import Any, Iterable
@@ -28,13 +29,11 @@ OUT = os.path.join(os.path.dirname(__file__), "coverage.md")
 
 def device_files(results_dir: str = RESULTS_DIR) -> list[str]:
   """The per-card results files (those with a GPU device), sorted."""
-  found = []
-  for name in sorted(os.listdir(results_dir)):
-    if name.endswith(".json") and name.startswith("nvidia-"):
-      found.append(os.path.join(results_dir, name))
-  return found
+  return [os.path.join(results_dir, name) for name in sorted(os.listdir(results_dir))
+          if name.startswith("nvidia-") and name.endswith(".json")]
 
 
+@functools.cache  # asked per row and per table line; a task's profiles are fixed in this code
 def fast_name(env: str) -> str | None:
   """What `fast` is for `env` today: None where it is the `gym` model, else the candidate it resolves to."""
   import envs_mjx
@@ -99,19 +98,20 @@ def markdown(files: Iterable[str]) -> str:
            "`fast` is listed where it is another model than `gym` (docs/envs.md), with the candidate it is today. "
            "Built by `python -m benchmarks.coverage` from `benchmarks/results/`; compare numbers within one "
            "card's table only, and ratios only between rows of one process (benchmarks/README.md).", ""]
+  targets = needed()
   for path in files:
     with open(path) as f:
       doc = json.load(f)
     cells = matrix(doc.get("rows", []))
-    owed = [(key, w) for key in needed() for w in WIDTHS if w not in cells.get(key, {})]
+    owed = [(key, w) for key in targets for w in WIDTHS if w not in cells.get(key, {})]
     lines += [f"## {doc['device']} (`{os.path.basename(path)}`)", "",
               "| task | physics | " + " | ".join(f"{w:,} env{'s' if w > 1 else ''}" for w in WIDTHS) + " |",
               "|---|---|" + "---:|" * len(WIDTHS)]
-    for env, profile in needed():
+    for env, profile in targets:
       label = f"fast ({fast_name(env)})" if profile == "fast" else profile
       row = cells.get((env, profile), {})
       lines.append(f"| {env} | {label} | " + " | ".join(f"{row[w]:,.0f}" if w in row else "—" for w in WIDTHS) + " |")
-    lines += ["", f"{len(owed)} of {len(needed()) * len(WIDTHS)} cells owed on this card.", ""]
+    lines += ["", f"{len(owed)} of {len(targets) * len(WIDTHS)} cells owed on this card.", ""]
   return "\n".join(lines)
 
 

@@ -195,24 +195,25 @@ def gate(fast: dict[str, Any], gym: dict[str, Any] | None, tolerance: float = TO
     transfer = (_close(fast_gym["return"]["mean"], fast_mjx["return"]["mean"], difference["return"], tolerance)
                 and _close(fast_gym["constraint"]["mean"], fast_mjx["constraint"]["mean"], difference[cost_key],
                            tolerance))
-    fast_runs = _over_runs(per_run(fast, "gymnasium"))
+    fast_per_run = per_run(fast, "gymnasium")
+    fast_runs = _over_runs(fast_per_run)
     result = {"fast_policies_mjx_fast": fast_mjx, "fast_policies_gymnasium": fast_gym,
               "gymnasium_minus_mjx_fast": difference,
-              "per_run": {"fast_mjx": per_run(fast, "mjx"), "fast_gymnasium": per_run(fast, "gymnasium")},
+              "per_run": {"fast_mjx": per_run(fast, "mjx"), "fast_gymnasium": fast_per_run},
               "over_runs": {"fast_gymnasium": fast_runs}, "transfer_pass": bool(transfer)}
     if gym is None:
       out["modes"][mode] = {**result, "task_pass": None, "pass": None}
       continue
-    gym_runs = _over_runs(per_run(gym, "gymnasium"))
+    gym_per_run = per_run(gym, "gymnasium")
+    gym_runs = _over_runs(gym_per_run)
     task = bool(fast_runs["return"]["mean"] >= gym_runs["return"]["ci_low"]
                 and fast_runs["constraint"]["mean"] <= max(threshold, gym_runs["constraint"]["ci_high"]))
-    result["per_run"]["gym_gymnasium"] = per_run(gym, "gymnasium")
+    result["per_run"]["gym_gymnasium"] = gym_per_run
     result["over_runs"]["gym_gymnasium"] = gym_runs
     out["modes"][mode] = {**result, "gym_policies_gymnasium": summary(gym, "gymnasium"),
                           "gym_policies_mjx_gym": summary(gym, "mjx"), "task_pass": task,
                           "pass": bool(transfer and task)}
-  passes = [m["pass"] for m in out["modes"].values()]
-  out["pass"] = None if gym is None else all(passes)
+  out["pass"] = None if gym is None else all(m["pass"] for m in out["modes"].values())
   return out
 
 
