@@ -3,6 +3,7 @@ benchmark rows (fresh random actions; 1 / 1,024 / 4,096 / 16,384 envs; both prof
 anchors), and the rows still owed on each card.
 
     python -m benchmarks.coverage      # -> benchmarks/coverage.md (a test keeps it current)
+    python -m benchmarks.envs --owed   # on a card: measures the cells its results file still lacks
 
 A task needs `gym` and, where its `fast` is another model, `fast` (docs/envs.md). A row counts as today's
 `fast` where it records that model (`physics_model`), else by its label: "fast" where the task's `fast` is
@@ -93,6 +94,12 @@ def needed() -> list[tuple[str, str]]:
   return out + [(anchor, "brax") for anchor in ANCHORS]
 
 
+def owed(rows: Iterable[dict[str, Any]]) -> list[tuple[str, str, int]]:
+  """(env, "gym" / "fast" / "brax", num_envs) of every cell `rows` (one card's) lacks, in `needed()` order."""
+  cells = matrix(rows)
+  return [(env, profile, w) for env, profile in needed() for w in WIDTHS if w not in cells.get((env, profile), {})]
+
+
 def markdown(files: Iterable[str]) -> str:
   lines = ["Env-only rows of the results files, per card (steps/s; fresh random actions, one run; — none yet). "
            "`fast` is listed where it is another model than `gym` (docs/envs.md), with the candidate it is today. "
@@ -103,7 +110,7 @@ def markdown(files: Iterable[str]) -> str:
     with open(path) as f:
       doc = json.load(f)
     cells = matrix(doc.get("rows", []))
-    owed = [(key, w) for key in targets for w in WIDTHS if w not in cells.get(key, {})]
+    missing = owed(doc.get("rows", []))
     lines += [f"## {doc['device']} (`{os.path.basename(path)}`)", "",
               "| task | physics | " + " | ".join(f"{w:,} env{'s' if w > 1 else ''}" for w in WIDTHS) + " |",
               "|---|---|" + "---:|" * len(WIDTHS)]
@@ -111,7 +118,7 @@ def markdown(files: Iterable[str]) -> str:
       label = f"fast ({fast_name(env)})" if profile == "fast" else profile
       row = cells.get((env, profile), {})
       lines.append(f"| {env} | {label} | " + " | ".join(f"{row[w]:,.0f}" if w in row else "—" for w in WIDTHS) + " |")
-    lines += ["", f"{len(owed)} of {len(targets) * len(WIDTHS)} cells owed on this card.", ""]
+    lines += ["", f"{len(missing)} of {len(targets) * len(WIDTHS)} cells owed on this card.", ""]
   return "\n".join(lines)
 
 

@@ -11,6 +11,12 @@ profile (envs_mjx/physics.py). `--anchors` steps brax's own MJX robots (brax.env
 episode and auto-reset wrappers) with the same code in the same process: rows of kind "brax_env_only", env
 "brax-ant" / "brax-hopper". Compile time (lower + compile) is reported apart from run time. Rows go to
 benchmarks/results/<device-slug>.json with kind "env_only" and their `physics` and `actions`.
+
+`--owed` measures, instead of a grid, the cells benchmarks/coverage.md lists as missing from this card's
+results file (issue #46's task x physics x width matrix and the anchors), 1,024 and 4,096 envs first (the
+widths the targets' ratios name), one env last (latency-bound: the slowest rows). Under `FOCOPS_STOP_AFTER`
+(docs/reliability.md) a row is started only while the longest row so far would still end before the limit;
+every row is written as it is measured, so a killed call keeps the rows before it.
 """
 
 from __future__ import annotations
@@ -23,9 +29,9 @@ import time
 import jax
 
 import envs_mjx
-from benchmarks import results_io
+from benchmarks import coverage, results_io
 from benchmarks.common import exclusive, parse_overrides
-from focops_jax import metadata
+from focops_jax import interrupt, metadata
 
 
 ANCHORS = {"brax-ant": "ant", "brax-hopper": "hopper"}  # brax.envs names of the anchor robots
@@ -125,6 +131,16 @@ def measure(name: str, num_envs: int, num_steps: int, repeats: int = 2, lock_pat
                                actions), repeats, lock_path)
 
 
+OWED_WIDTHS = (1024, 4096, 16384, 1)  # the order --owed measures widths in
+
+
+def owed_settings(rows) -> list[tuple[str, int, str]]:
+  """(task or anchor, num_envs, physics) of every coverage cell `rows` (this card's) lacks, widths in
+  OWED_WIDTHS order; physics "brax" for the anchors."""
+  missing = coverage.owed(rows)
+  return [(env, width, profile) for w in OWED_WIDTHS for env, profile, width in missing if width == w]
+
+
 def wait_at_barrier(spec: str, timeout_s: float) -> bool:
   """`DIR:N`: mark this process ready in DIR and wait until N processes are (True), or until timeout_s."""
   folder, _, count = spec.rpartition(":")
@@ -167,7 +183,19 @@ def main(argv=None) -> int:
                       help="a fresh random action every step (default) or one fixed random action per env")
   parser.add_argument("--anchors", nargs="*", default=[], choices=sorted(ANCHORS),
                       help="brax's own MJX robots stepped by the same code (rows of kind brax_env_only)")
+  parser.add_argument("--owed", action="store_true",
+                      help="measure the cells benchmarks/coverage.md lists as missing for this card, instead of "
+                           "--envs x --physics x --widths and --anchors")
   args = parser.parse_args(argv)
+  if args.owed:
+    given = [flag for flag, value in (("--envs", args.envs), ("--widths", args.widths), ("--anchors", args.anchors),
+                                      ("--override", args.override), ("--tag", args.tag),
+                                      ("--full-forward-reset", args.full_forward_reset),
+                                      ("--newton-loop", args.newton_loop),
+                                      ("--physics", args.physics != ["gym"] or None),
+                                      ("--actions fixed", args.actions == "fixed" or None)) if value]
+    if given:  # coverage counts only plain fresh-action rows of its own cells
+      parser.error(f"--owed chooses its own cells and counts only untagged fresh-action rows: drop {', '.join(given)}")
   from envs_mjx.physics import PHYSICS
   bad = sorted(set(args.physics) - set(PHYSICS))
   if bad:
@@ -181,15 +209,27 @@ def main(argv=None) -> int:
   results_io.check_writable(out)  # before the compiles, not after them
   print(f"device: {metadata.device_name()}  steps/scan: {num_steps}  -> {out}", flush=True)
   print(f"{'task':<18}{'physics':>8}{'num_envs':>9}{'steps/s':>14}{'compile s':>11}", flush=True)
-  settings = [(name, width, physics) for name in names for physics in args.physics for width in widths]
-  settings += [(name, width, "brax") for name in args.anchors for width in widths]
+  if args.owed:
+    settings = owed_settings(results_io.read_rows(out))
+    print(f"{len(settings)} cells owed on this card: "
+          + (", ".join(f"{name} {physics} {width}" for name, width, physics in settings) or "none"), flush=True)
+  else:
+    settings = [(name, width, physics) for name in names for physics in args.physics for width in widths]
+    settings += [(name, width, "brax") for name in args.anchors for width in widths]
   build = lambda name, width, physics: prepare(name, width, num_steps, overrides, args.full_forward_reset,
                                                args.newton_loop, physics, args.actions)
   quiet = None
   if args.barrier:  # compile everything first; time only once every sibling process has compiled too
     prepared = [build(*setting) for setting in settings]
     quiet = wait_at_barrier(args.barrier, args.barrier_timeout)
+  deadline, longest = interrupt.deadline_s(), 0.0
   for i, (name, width, physics) in enumerate(settings):
+    began = interrupt.process_seconds()
+    if deadline is not None and began + longest > deadline:
+      left = ", ".join(f"{n} {p} {w}" for n, w, p in settings[i:])
+      print(f"{interrupt.DEADLINE_VAR}={deadline:g}: after {began:.0f} s a row as long as the longest so far "
+            f"({longest:.0f} s) would end past it; not measured: {left}", file=sys.stderr, flush=True)
+      return interrupt.EXIT_STOPPED
     row = time_prepared(prepared[i] if args.barrier else build(name, width, physics), args.repeats, args.lock)
     if args.tag:  # beside prepare's own tag, so a full-forward A/B under other flags stays its own row
       row["tag"] = results_io.join_tags(row.get("tag"), args.tag)
@@ -198,6 +238,7 @@ def main(argv=None) -> int:
     print(f"{name:<18}{physics:>8}{width:>9}{row['steps_per_sec']:>14,.0f}{row['compile_s']:>11.1f}", flush=True)
     with exclusive(args.lock):  # parallel processes share one results file
       results_io.merge_rows(out, [row])  # after each row: a killed run keeps what it measured
+    longest = max(longest, interrupt.process_seconds() - began)
   return 0
 
 

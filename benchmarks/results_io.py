@@ -76,6 +76,11 @@ def _read(path: str) -> dict[str, Any]:
     return json.load(f)
 
 
+def read_rows(path: str) -> list[dict[str, Any]]:
+  """The rows of a results file (none if it does not exist yet)."""
+  return _read(path).get("rows", [])
+
+
 def _refuse_other_device(path: str, doc: dict[str, Any], device: str) -> None:
   if doc.get("device") not in (None, device):
     raise ValueError(f"{path} holds rows of {doc['device']!r}, not {device!r}")

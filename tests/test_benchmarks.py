@@ -302,3 +302,39 @@ def test_the_coverage_matrix_counts_todays_models_and_is_current():
   with open(coverage.OUT) as f:
     assert f.read() == coverage.markdown(coverage.device_files()), \
         "benchmarks/coverage.md is stale: rerun python -m benchmarks.coverage"
+
+
+def test_owed_cells_are_the_coverage_matrix_gaps_the_target_widths_first():
+  from benchmarks import coverage, envs as env_bench
+
+  row = dict(kind="env_only", env="hopper-speed", physics="gym", num_envs=1024, num_runs=1, actions="fresh",
+             steps_per_sec=5.0)
+  missing = coverage.owed([row, dict(row, actions="fixed", num_envs=4096)])  # a fixed-action row fills nothing
+  assert ("hopper-speed", "gym", 1024) not in missing and ("hopper-speed", "gym", 4096) in missing
+  assert len(missing) == len(coverage.needed()) * len(coverage.WIDTHS) - 1
+  settings = env_bench.owed_settings([row])
+  assert [w for _, w, _ in settings] == sorted((w for _, w, _ in settings), key=env_bench.OWED_WIDTHS.index)
+  assert settings[0][1] == 1024 and settings[-1][1] == 1 and ("brax-ant", 4096, "brax") in settings
+  assert ("hopper-speed", 1024, "gym") not in settings and ("hopper-speed", 1, "gym") in settings
+
+
+def test_owed_measures_the_missing_cells_and_stops_before_a_row_past_the_time_limit(tmp_path, monkeypatch, capsys):
+  from benchmarks import envs as env_bench
+  from focops_jax import interrupt
+
+  cells = [("probe-speed", 2, "gym"), ("probe-speed", 4, "gym"), ("probe-speed", 8, "gym")]
+  monkeypatch.setattr(env_bench, "owed_settings", lambda rows: [c for c in cells if c[1] not in
+                                                                 {r["num_envs"] for r in rows}])
+  out = tmp_path / "envs.json"
+  clock = iter([0.0, 10.0, 10.0, 20.0])  # the first row takes 10 s: a second would end at 20 s, past 15
+  monkeypatch.setattr(interrupt, "process_seconds", lambda: next(clock))
+  monkeypatch.setenv(interrupt.DEADLINE_VAR, "15")
+  assert env_bench.main(["--owed", "--steps", "5", "--out", str(out)]) == interrupt.EXIT_STOPPED
+  assert [r["num_envs"] for r in json.loads(out.read_text())["rows"]] == [2]
+  assert "not measured: probe-speed gym 4, probe-speed gym 8" in capsys.readouterr().err
+  monkeypatch.delenv(interrupt.DEADLINE_VAR)
+  monkeypatch.setattr(interrupt, "process_seconds", lambda: 0.0)
+  assert env_bench.main(["--owed", "--steps", "5", "--out", str(out)]) == 0  # the next call takes the rest
+  assert sorted(r["num_envs"] for r in json.loads(out.read_text())["rows"]) == [2, 4, 8]
+  with pytest.raises(SystemExit):  # --owed picks its own cells: a grid of the caller's is refused
+    env_bench.main(["--owed", "--envs", "probe-speed", "--out", str(out)])
