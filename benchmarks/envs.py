@@ -134,11 +134,27 @@ def measure(name: str, num_envs: int, num_steps: int, repeats: int = 2, lock_pat
 OWED_WIDTHS = (1024, 4096, 16384, 1)  # the order --owed measures widths in
 
 
-def owed_settings(rows) -> list[tuple[str, int, str]]:
+def owed_settings(rows, known=None) -> list[tuple[str, int, str]]:
   """(task or anchor, num_envs, physics) of every coverage cell `rows` (this card's) lacks, widths in
-  OWED_WIDTHS order; physics "brax" for the anchors."""
+  OWED_WIDTHS order and, within a width, the quickest compiles first (the largest compile_s of the cell's
+  env and profile in `known`, every card's rows by default; unmeasured ones last): a call's leftover minutes
+  then fill more cells. physics "brax" for the anchors."""
+  if known is None:
+    known = [row for path in coverage.device_files() for row in results_io.read_rows(path)]
+  tasks, compile_s = set(envs_mjx.names()), {}
+  for row in known:
+    if "compile_s" not in row:
+      continue
+    if row.get("kind") == "brax_env_only":
+      key = (row["env"], "brax")
+    elif row.get("kind") == "env_only" and row["env"] in tasks:
+      key = (row["env"], coverage.profile_of(row))  # a candidate's own label counts as the fast it is today
+    else:
+      continue
+    compile_s[key] = max(compile_s.get(key, 0.0), float(row["compile_s"]))
   missing = coverage.owed(rows)
-  return [(env, width, profile) for w in OWED_WIDTHS for env, profile, width in missing if width == w]
+  order = lambda cell: (OWED_WIDTHS.index(cell[2]), compile_s.get(cell[:2], float("inf")))
+  return [(env, width, profile) for env, profile, width in sorted(missing, key=order)]
 
 
 def wait_at_barrier(spec: str, timeout_s: float) -> bool:

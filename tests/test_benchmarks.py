@@ -312,9 +312,11 @@ def test_owed_cells_are_the_coverage_matrix_gaps_the_target_widths_first():
   missing = coverage.owed([row, dict(row, actions="fixed", num_envs=4096)])  # a fixed-action row fills nothing
   assert ("hopper-speed", "gym", 1024) not in missing and ("hopper-speed", "gym", 4096) in missing
   assert len(missing) == len(coverage.needed()) * len(coverage.WIDTHS) - 1
-  settings = env_bench.owed_settings([row])
+  known = [dict(row, compile_s=9.0), dict(row, env="brax-ant", kind="brax_env_only", physics="brax", compile_s=2.0)]
+  settings = env_bench.owed_settings([row], known)
   assert [w for _, w, _ in settings] == sorted((w for _, w, _ in settings), key=env_bench.OWED_WIDTHS.index)
-  assert settings[0][1] == 1024 and settings[-1][1] == 1 and ("brax-ant", 4096, "brax") in settings
+  assert settings[0] == ("brax-ant", 1024, "brax") and settings[-1][1] == 1  # the quickest compile first
+  assert settings.index(("hopper-speed", 4096, "gym")) < settings.index(("ant-speed", 4096, "gym"))  # unmeasured last
   assert ("hopper-speed", 1024, "gym") not in settings and ("hopper-speed", 1, "gym") in settings
 
 
