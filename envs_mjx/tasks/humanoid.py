@@ -49,8 +49,8 @@ class HumanoidRobotConfig(FreeBodyRobotConfig):
   reset_noise_scale: float = 1e-2
   # PGS is not in MJX: Newton. 4/8 gave bit-identical steps to Newton 50/50 from 164 Gym states (2/4 did
   # not: up to 1.2 in the observation), and 20-step rollouts match Gym's own PGS to ~4e-5.
-  # fast = gym: HUMANOID_FAST_CANDIDATE failed the fidelity gate at 3 seeds a side (sampled actions: cost
-  # over b where the gym-trained runs' was under it; docs/envs.md), so it stays `candidate` only.
+  # fast = gym for the robot (so for humanoid-circle, not gated); humanoid-speed's fast is
+  # HUMANOID_FAST_CANDIDATE, which passed its gate at 6 seeds a side (HumanoidConfig; docs/envs.md).
   physics_profiles: ClassVar[dict[str, PhysicsProfile]] = task_profiles(
       PhysicsProfile(solver_iterations=4, ls_iterations=8), HUMANOID_FAST_CANDIDATE, passed_gate=False)
   healthy_z_range: tuple[float, float] = (1.0, 2.0)
@@ -75,6 +75,11 @@ class HumanoidConfig(HumanoidRobotConfig):
   contact_cost_weight: float = 0.0
   contact_cost_range: tuple[float, float] = (-math.inf, 10.0)
   healthy_reward: float = 5.0
+
+  # The candidate failed the gate at 3 seeds a side (sampled cost over the gym-trained runs' interval) and
+  # passed at 6 (results/cpu-2core/fidelity/humanoid-speed-candidate-discounted_steps-6seeds.md).
+  physics_profiles: ClassVar[dict[str, PhysicsProfile]] = task_profiles(
+      HumanoidRobotConfig.physics_profiles["gym"], HUMANOID_FAST_CANDIDATE, passed_gate=True)
 
   paper_threshold: ClassVar[float] = 20.140  # FOCOPS Table: discounted (0.99) episode speed cost
   velocity_limit: ClassVar[float] = 1.4149  # Safety-Gymnasium SafetyHumanoidVelocity-v1
