@@ -61,6 +61,17 @@ def profile_of(row: dict[str, Any]) -> str | None:
   return "fast" if today_fast and label in ("fast", today_fast) else None
 
 
+def cell_of(row: dict[str, Any], tasks: set[str]) -> tuple[str, str] | None:
+  """The (env, "gym" / "fast" / "brax") cell an env-only row of an MJX task in `tasks` or of an anchor
+  measures; None for other rows and for models today's profiles do not need."""
+  if row.get("kind") == "brax_env_only" and row["env"] in ANCHORS:
+    return row["env"], "brax"
+  if row.get("kind") == "env_only" and row["env"] in tasks:
+    profile = profile_of(row)
+    return None if profile is None else (row["env"], profile)
+  return None
+
+
 def matrix(rows: Iterable[dict[str, Any]]) -> dict[tuple[str, str], dict[int, float]]:
   """(env, "gym" / "fast" / "brax") -> {num_envs: steps/s} over one file's fresh-action env-only rows."""
   import envs_mjx
@@ -70,14 +81,9 @@ def matrix(rows: Iterable[dict[str, Any]]) -> dict[tuple[str, str], dict[int, fl
   for row in rows:
     if row.get("actions") != "fresh" or row.get("num_runs", 1) != 1 or row.get("tag") or row.get("env_overrides"):
       continue
-    if row["kind"] == "brax_env_only" and row["env"] in ANCHORS:
-      profile = "brax"
-    elif row["kind"] == "env_only" and row["env"] in tasks:
-      profile = profile_of(row)
-    else:
-      continue
-    if profile is not None and row["num_envs"] in WIDTHS:
-      cells.setdefault((row["env"], profile), {})[row["num_envs"]] = float(row["steps_per_sec"])
+    key = cell_of(row, tasks)
+    if key is not None and row["num_envs"] in WIDTHS:
+      cells.setdefault(key, {})[row["num_envs"]] = float(row["steps_per_sec"])
   return cells
 
 
@@ -96,7 +102,11 @@ def needed() -> list[tuple[str, str]]:
 
 def owed(rows: Iterable[dict[str, Any]]) -> list[tuple[str, str, int]]:
   """(env, "gym" / "fast" / "brax", num_envs) of every cell `rows` (one card's) lacks, in `needed()` order."""
-  cells = matrix(rows)
+  return missing_cells(matrix(rows))
+
+
+def missing_cells(cells: dict[tuple[str, str], dict[int, float]]) -> list[tuple[str, str, int]]:
+  """`owed` of a `matrix` already built."""
   return [(env, profile, w) for env, profile in needed() for w in WIDTHS if w not in cells.get((env, profile), {})]
 
 
@@ -110,7 +120,7 @@ def markdown(files: Iterable[str]) -> str:
     with open(path) as f:
       doc = json.load(f)
     cells = matrix(doc.get("rows", []))
-    missing = owed(doc.get("rows", []))
+    missing = missing_cells(cells)
     lines += [f"## {doc['device']} (`{os.path.basename(path)}`)", "",
               "| task | physics | " + " | ".join(f"{w:,} env{'s' if w > 1 else ''}" for w in WIDTHS) + " |",
               "|---|---|" + "---:|" * len(WIDTHS)]

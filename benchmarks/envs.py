@@ -142,16 +142,10 @@ def owed_settings(rows, known=None) -> list[tuple[str, int, str]]:
   if known is None:
     known = [row for path in coverage.device_files() for row in results_io.read_rows(path)]
   tasks, compile_s = set(envs_mjx.names()), {}
-  for row in known:
-    if "compile_s" not in row:
-      continue
-    if row.get("kind") == "brax_env_only":
-      key = (row["env"], "brax")
-    elif row.get("kind") == "env_only" and row["env"] in tasks:
-      key = (row["env"], coverage.profile_of(row))  # a candidate's own label counts as the fast it is today
-    else:
-      continue
-    compile_s[key] = max(compile_s.get(key, 0.0), float(row["compile_s"]))
+  for row in known:  # any action mode or tag: a program compiles alike
+    key = coverage.cell_of(row, tasks) if "compile_s" in row else None
+    if key is not None:
+      compile_s[key] = max(compile_s.get(key, 0.0), float(row["compile_s"]))
   missing = coverage.owed(rows)
   order = lambda cell: (OWED_WIDTHS.index(cell[2]), compile_s.get(cell[:2], float("inf")))
   return [(env, width, profile) for env, profile, width in sorted(missing, key=order)]
