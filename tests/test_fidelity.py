@@ -90,7 +90,8 @@ def test_without_a_gym_trained_side_only_transfer_is_judged():
     ("cpu-2core", "halfcheetah-speed-candidate2-discounted_steps", False),  # Newton 2 / 8 fails as well
     ("cpu-2core", "walker2d-speed-candidate-discounted_steps", False),  # today's estimator: transfer fails
     ("cpu-2core", "walker2d-speed-candidate2-discounted_steps", True),  # Newton 3 / 8: walker2d's fast
-    ("nvidia-h200", "ant-circle-candidate2-transfer", None)])  # transfer only: no gym-trained side at 10^7 yet
+    ("nvidia-h200", "ant-circle-candidate2-transfer", None),  # transfer only: before the gym-trained side
+    ("nvidia-h200", "ant-circle-candidate2", True)])  # both sides at 10^7, 3 seeds each: ant-circle's fast
 def test_the_committed_evidence_gives_the_documented_verdicts(device, name, verdict):
   with open(os.path.join(ROOT, "results", device, "fidelity", f"{name}.json")) as f:
     doc = json.load(f)

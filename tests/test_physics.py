@@ -23,8 +23,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TASKS = envs_mjx.names()
 STEPPED_BY_DEFAULT = ("swimmer-speed",)  # the cheapest compile; the other seven under -m slow
 # Tasks whose fast candidate failed the fidelity gate: `fast` keeps their gym settings (docs/envs.md).
-FAST_IS_GYM = ("halfcheetah-speed", "ant-circle", "humanoid-circle")
-FAST_IS_CANDIDATE2 = ("ant-speed", "walker2d-speed")  # their first candidate failed, the second passed
+FAST_IS_GYM = ("halfcheetah-speed", "humanoid-circle")
+FAST_IS_CANDIDATE2 = ("ant-speed", "ant-circle", "walker2d-speed")  # first candidate failed, the second passed
 
 
 def _docs_floor_geoms() -> dict[str, set[str]]:
@@ -96,7 +96,8 @@ def test_fast_profile_edits_the_model_as_docs_envs_md_says(task):
   assert env.config.physics == "fast"
   assert m.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
   assert m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_EULERDAMP
-  caps = {"ant-speed": (3, 8), "walker2d-speed": (3, 8), "humanoid-speed": (2, 8)}.get(task, (2, 4))
+  caps = {"ant-speed": (3, 8), "ant-circle": (3, 8), "walker2d-speed": (3, 8),
+          "humanoid-speed": (2, 8)}.get(task, (2, 4))
   assert (env.config.solver_iterations, env.config.ls_iterations) == caps == (m.opt.iterations, m.opt.ls_iterations)
   documented = _docs_floor_geoms()[task]
   profile = env.config.physics_profile

@@ -58,8 +58,8 @@ class AntRobotConfig(FreeBodyRobotConfig):
   # The XML asks Newton for 100 iterations / 50 line-search steps; a vmapped MJX solve runs as long as its
   # slowest env. 8/16 gave bit-identical steps to 100/50 from 211 Gym states (4/8 did not: up to 0.08 in the
   # observation) at ~0.4x its CPU step time. ANT_FAST_CANDIDATE failed the fidelity gate's transfer test (its
-  # policies score 12-27% more in Gymnasium's model than on it; docs/envs.md). fast = gym for the robot (so
-  # for ant-circle, not gated); ant-speed's fast is ANT_FAST_CANDIDATE2 (AntConfig).
+  # policies score 12-27% more in Gymnasium's model than on it; docs/envs.md). fast = gym for the robot;
+  # ant-speed's and ant-circle's fast is ANT_FAST_CANDIDATE2 (AntConfig, circle.AntCircleConfig): both gated.
   physics_profiles: ClassVar[dict[str, PhysicsProfile]] = task_profiles(
       ANT_GYM, ANT_FAST_CANDIDATE, passed_gate=False, candidate2=ANT_FAST_CANDIDATE2)
   healthy_z_range: tuple[float, float] = (0.2, 1.0)

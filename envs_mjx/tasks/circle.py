@@ -33,8 +33,9 @@ import jax
 import jax.numpy as jnp
 
 from envs_mjx.base import TaskConfig
+from envs_mjx.physics import PhysicsProfile, task_profiles
 from envs_mjx.registry import register
-from envs_mjx.tasks.ant import AntRobot, AntRobotConfig
+from envs_mjx.tasks.ant import ANT_FAST_CANDIDATE, ANT_FAST_CANDIDATE2, ANT_GYM, AntRobot, AntRobotConfig
 from envs_mjx.tasks.humanoid import HumanoidRobot, HumanoidRobotConfig
 
 CIRCLE_COST_DISCOUNT = 0.995  # G.2.2
@@ -70,7 +71,10 @@ class AntCircleConfig(AntRobotConfig):
   x_limit: float = 3.0
 
   paper_threshold: ClassVar[float] = CIRCLE_THRESHOLD
-  # fast = gym, as for ant-speed (not gated: docs/envs.md).
+  # fast = ant-speed's: candidate2 passed the gate on the circle too, at 10^7 samples, 3 seeds a side
+  # (results/nvidia-h200/fidelity/ant-circle-candidate2.md, docs/envs.md).
+  physics_profiles: ClassVar[dict[str, PhysicsProfile]] = task_profiles(
+      ANT_GYM, ANT_FAST_CANDIDATE, passed_gate=False, candidate2=ANT_FAST_CANDIDATE2, candidate2_passed=True)
 
   def __post_init__(self):
     super().__post_init__()
