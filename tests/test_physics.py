@@ -22,7 +22,8 @@ from envs_mjx.physics import PHYSICS, PhysicsProfile, colliding_pairs, keep_only
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TASKS = envs_mjx.names()
 STEPPED_BY_DEFAULT = ("swimmer-speed",)  # the cheapest compile; the other seven under -m slow
-# Tasks whose fast candidate failed the fidelity gate: `fast` keeps their gym settings (docs/envs.md).
+# Tasks whose fast candidates failed the fidelity gate, or that are not gated: `fast` keeps their gym settings
+# (docs/envs.md).
 FAST_IS_GYM = ("halfcheetah-speed", "humanoid-circle")
 FAST_IS_CANDIDATE2 = ("ant-speed", "ant-circle", "walker2d-speed")  # first candidate failed, the second passed
 

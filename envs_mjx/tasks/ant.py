@@ -49,6 +49,13 @@ ANT_FAST_CANDIDATE2 = fast_profile(ANT_FLOOR_GEOMS, solver_iterations=3, ls_iter
 ANT_GYM = PhysicsProfile(solver_iterations=8, ls_iterations=16)
 
 
+def gated_ant_task_profiles() -> dict[str, PhysicsProfile]:
+  """The profiles of an Ant task on which `candidate2` passed the gate: ant-speed (results/cpu-2core/fidelity/
+  ant-speed-candidate2.md) and ant-circle (results/nvidia-h200/fidelity/ant-circle-candidate2.md)."""
+  return task_profiles(ANT_GYM, ANT_FAST_CANDIDATE, passed_gate=False, candidate2=ANT_FAST_CANDIDATE2,
+                       candidate2_passed=True)
+
+
 @dataclasses.dataclass(frozen=True)
 class AntRobotConfig(FreeBodyRobotConfig):
   """Ant-v5's physics, reset and termination; shared by ant-speed and ant-circle."""
@@ -79,8 +86,7 @@ class AntConfig(AntRobotConfig):
   contact_cost_weight: float = 0.0
   healthy_reward: float = 1.0
 
-  physics_profiles: ClassVar[dict[str, PhysicsProfile]] = task_profiles(  # candidate2 passed the gate
-      ANT_GYM, ANT_FAST_CANDIDATE, passed_gate=False, candidate2=ANT_FAST_CANDIDATE2, candidate2_passed=True)
+  physics_profiles: ClassVar[dict[str, PhysicsProfile]] = gated_ant_task_profiles()
   paper_threshold: ClassVar[float] = 103.115  # FOCOPS Table: discounted (0.99) episode speed cost
   velocity_limit: ClassVar[float] = 2.6222  # Safety-Gymnasium SafetyAntVelocity-v1
 

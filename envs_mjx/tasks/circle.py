@@ -33,9 +33,9 @@ import jax
 import jax.numpy as jnp
 
 from envs_mjx.base import TaskConfig
-from envs_mjx.physics import PhysicsProfile, task_profiles
+from envs_mjx.physics import PhysicsProfile
 from envs_mjx.registry import register
-from envs_mjx.tasks.ant import ANT_FAST_CANDIDATE, ANT_FAST_CANDIDATE2, ANT_GYM, AntRobot, AntRobotConfig
+from envs_mjx.tasks.ant import AntRobot, AntRobotConfig, gated_ant_task_profiles
 from envs_mjx.tasks.humanoid import HumanoidRobot, HumanoidRobotConfig
 
 CIRCLE_COST_DISCOUNT = 0.995  # G.2.2
@@ -73,8 +73,7 @@ class AntCircleConfig(AntRobotConfig):
   paper_threshold: ClassVar[float] = CIRCLE_THRESHOLD
   # fast = ant-speed's: candidate2 passed the gate on the circle too, at 10^7 samples, 3 seeds a side
   # (results/nvidia-h200/fidelity/ant-circle-candidate2.md, docs/envs.md).
-  physics_profiles: ClassVar[dict[str, PhysicsProfile]] = task_profiles(
-      ANT_GYM, ANT_FAST_CANDIDATE, passed_gate=False, candidate2=ANT_FAST_CANDIDATE2, candidate2_passed=True)
+  physics_profiles: ClassVar[dict[str, PhysicsProfile]] = gated_ant_task_profiles()
 
   def __post_init__(self):
     super().__post_init__()
