@@ -18,7 +18,7 @@ from typing import Any, Callable, Sequence
 from experiments import grid_slices, paper_values
 from experiments.sweep_results import read_json
 from focops_jax import outputs
-from focops_jax.thresholds import calibrated_thresholds
+from focops_jax.thresholds import THRESHOLDS_FILE, calibrated_thresholds
 
 SPEED_TASKS = ("ant-speed", "halfcheetah-speed", "hopper-speed", "humanoid-speed", "swimmer-speed",
                "walker2d-speed")
@@ -161,6 +161,10 @@ def figure3_specs(envs: Sequence[str], root: str) -> list[SweepSpec]:
   else the registry's."""
   local = os.path.join(root, "thresholds.json")
   path = local if os.path.exists(local) else None
+  if path is None and not os.path.exists(THRESHOLDS_FILE):  # name both places, not only the registry
+    raise ValueError(f"figure3 needs App. E's thresholds: neither {local} (`python -m experiments.paper thresholds "
+                     f"--out {root}` writes it; --build-only where its PPO sweeps ran) nor the registry "
+                     f"{THRESHOLDS_FILE} (the same command with --write-registry) exists")
   return [SweepSpec(env, "focops", "calibrated", (("cost_threshold", calibrated_thresholds(env, path)),))
           for env in envs]
 

@@ -190,6 +190,14 @@ def test_an_unknown_study_input_fails_with_a_message(tmp_path, capsys):
     paper.main(["thresholds", "--keep-other-tasks", "--out", str(tmp_path), "--build-only"])
 
 
+def test_figure3_without_thresholds_names_the_root_and_the_registry(tmp_path, monkeypatch, capsys):
+  monkeypatch.setattr(studies, "THRESHOLDS_FILE", str(tmp_path / "no-registry.json"))
+  root = tmp_path / "root"
+  assert paper.main(["figure3", "--out", str(root), "--envs", "hopper-speed", "--build-only"]) == 2
+  err = capsys.readouterr().err
+  assert str(root / "thresholds.json") in err and "no-registry.json" in err and "--write-registry" in err
+
+
 @pytest.mark.parametrize("results", [RESULTS, GPU_RESULTS], ids=["cpu-2core", "nvidia-h200"])
 def test_the_committed_table4_chose_each_algorithms_best_feasible_seed(results):
   """results/<device>/table4.json (expensive to rebuild: it plays 100 episodes a cell) names, per algorithm,
